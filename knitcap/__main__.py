@@ -1,0 +1,7 @@
+"""``python -m knitcap``."""
+
+import sys
+
+from knitcap.cli import main
+
+sys.exit(main())

@@ -1,0 +1,189 @@
+"""Point-to-ellipsoid distance by Eberly's robust bisection (paper §III-B, ref. [14]).
+
+D. Eberly, "Distance from a Point to an Ellipse, an Ellipsoid, or a Hyperellipsoid" (2013).
+No closed form exists. For a query point y in the first octant of an ellipsoid with semi-axes
+e0 >= e1 >= e2 > 0, the closest point is x_i = r_i y_i / (s + r_i) with r_i = (e_i / e2)^2, where s
+is the unique root of
+
+    G(s) = sum_i (r_i z_i / (s + r_i))^2 - 1,   z_i = y_i / e_i,
+
+on the interval [z2 - 1, |r z| - 1] (or [z2 - 1, 0] inside): G is strictly decreasing there, so
+bisection to machine precision is robust. Points on a coordinate plane of the smaller axes are
+the degenerate cases; they reduce to the 2-D (ellipse) problem or, inside the ellipsoid near the
+(e0, e1)-plane, to a closed form. All of it is vectorised over many points: the bisection runs on
+the still-unconverged subset until every interval stops shrinking (typically 50-60 halvings).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from knitcap.errors import KnitcapError
+
+FloatArray = NDArray[np.float64]
+
+_MAX_HALVINGS = 1100  # more than enough for any float64 interval to collapse
+
+
+def _bisect(s0: FloatArray, s1: FloatArray, g: Callable[[FloatArray, NDArray[np.intp]], FloatArray]) -> FloatArray:
+    """Vectorised bisection for the decreasing functions G on [s0, s1]; ``g(s, idx)`` evaluates G
+    at ``s`` for the entries ``idx``. Stops per entry when the midpoint equals an end point (the
+    interval cannot shrink in float64) or G is exactly 0, as Eberly's reference code does."""
+    s0 = s0.copy()
+    s1 = s1.copy()
+    s = 0.5 * (s0 + s1)
+    active = np.arange(s0.size)
+    for _ in range(_MAX_HALVINGS):
+        if active.size == 0:
+            break
+        mid = 0.5 * (s0[active] + s1[active])
+        done = (mid == s0[active]) | (mid == s1[active])
+        val = g(mid, active)
+        s[active] = mid
+        pos = val > 0
+        neg = val < 0
+        s0[active[pos]] = mid[pos]
+        s1[active[neg]] = mid[neg]
+        done |= val == 0
+        active = active[~done]
+    return s
+
+
+def _closest_2d(e0: float, e1: float, y0: FloatArray, y1: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Closest point on the ellipse (x0/e0)^2 + (x1/e1)^2 = 1, e0 >= e1, for y0, y1 >= 0."""
+    x0 = np.empty_like(y0)
+    x1 = np.empty_like(y1)
+
+    gen = (y1 > 0) & (y0 > 0)
+    if np.any(gen):
+        z0 = y0[gen] / e0
+        z1 = y1[gen] / e1
+        gval = z0 * z0 + z1 * z1 - 1.0
+        r0 = (e0 / e1) ** 2
+        n0 = r0 * z0
+        s0 = z1 - 1.0
+        s1 = np.where(gval < 0, 0.0, np.hypot(n0, z1) - 1.0)
+
+        def g(s: FloatArray, idx: NDArray[np.intp]) -> FloatArray:
+            ra = n0[idx] / (s + r0)
+            rb = z1[idx] / (s + 1.0)
+            return ra * ra + rb * rb - 1.0
+
+        sbar = _bisect(s0, s1, g)
+        on = gval == 0
+        x0[gen] = np.where(on, y0[gen], r0 * y0[gen] / (sbar + r0))
+        x1[gen] = np.where(on, y1[gen], y1[gen] / (sbar + 1.0))
+
+    y0zero = (y1 > 0) & ~(y0 > 0)
+    x0[y0zero] = 0.0
+    x1[y0zero] = e1
+
+    y1zero = ~(y1 > 0)
+    if np.any(y1zero):
+        numer0 = e0 * y0[y1zero]
+        denom0 = e0 * e0 - e1 * e1
+        inside = numer0 < denom0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            xde0 = np.where(inside, numer0 / np.where(denom0 > 0, denom0, 1.0), 1.0)
+        x0[y1zero] = np.where(inside, e0 * xde0, e0)
+        x1[y1zero] = np.where(inside, e1 * np.sqrt(np.clip(1.0 - xde0 * xde0, 0.0, None)), 0.0)
+    return x0, x1
+
+
+def _closest_sorted(e: FloatArray, y: FloatArray) -> FloatArray:
+    """Closest points for semi-axes e0 >= e1 >= e2 and query points y >= 0 of shape (n, 3)."""
+    e0, e1, e2 = (float(x) for x in e)
+    y0, y1, y2 = y[:, 0], y[:, 1], y[:, 2]
+    x = np.zeros_like(y)
+
+    pos2 = y2 > 0
+    gen = pos2 & (y1 > 0) & (y0 > 0)
+    if np.any(gen):
+        z = y[gen] / e
+        gval = np.sum(z * z, axis=1) - 1.0
+        r0 = (e0 / e2) ** 2
+        r1 = (e1 / e2) ** 2
+        n0 = r0 * z[:, 0]
+        n1 = r1 * z[:, 1]
+        z2 = z[:, 2]
+        s0 = z2 - 1.0
+        s1 = np.where(gval < 0, 0.0, np.sqrt(n0 * n0 + n1 * n1 + z2 * z2) - 1.0)
+
+        def g(s: FloatArray, idx: NDArray[np.intp]) -> FloatArray:
+            ra = n0[idx] / (s + r0)
+            rb = n1[idx] / (s + r1)
+            rc = z2[idx] / (s + 1.0)
+            return ra * ra + rb * rb + rc * rc - 1.0
+
+        sbar = _bisect(s0, s1, g)
+        on = (gval == 0)[:, None]
+        xs = np.stack([r0 * y0[gen] / (sbar + r0), r1 * y1[gen] / (sbar + r1), y2[gen] / (sbar + 1.0)], axis=1)
+        x[gen] = np.where(on, y[gen], xs)
+
+    m = pos2 & (y1 > 0) & ~(y0 > 0)  # on the (e1, e2)-plane
+    if np.any(m):
+        x[m, 0] = 0.0
+        x[m, 1], x[m, 2] = _closest_2d(e1, e2, y1[m], y2[m])
+    m = pos2 & ~(y1 > 0) & (y0 > 0)  # on the (e0, e2)-plane
+    if np.any(m):
+        x[m, 1] = 0.0
+        x[m, 0], x[m, 2] = _closest_2d(e0, e2, y0[m], y2[m])
+    m = pos2 & ~(y1 > 0) & ~(y0 > 0)  # on the e2-axis
+    x[m] = (0.0, 0.0, e2)
+
+    m = ~pos2  # on the (e0, e1)-plane
+    if np.any(m):
+        ym = y[m]
+        denom0 = e0 * e0 - e2 * e2
+        denom1 = e1 * e1 - e2 * e2
+        numer0 = e0 * ym[:, 0]
+        numer1 = e1 * ym[:, 1]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            xde0 = np.where(denom0 > 0, numer0 / denom0, np.inf)
+            xde1 = np.where(denom1 > 0, numer1 / denom1, np.inf)
+            discr = 1.0 - xde0 * xde0 - xde1 * xde1
+        closed = (numer0 < denom0) & (numer1 < denom1) & (discr > 0)
+        xm = np.zeros_like(ym)
+        if np.any(closed):
+            xm[closed, 0] = e0 * xde0[closed]
+            xm[closed, 1] = e1 * xde1[closed]
+            xm[closed, 2] = e2 * np.sqrt(discr[closed])
+        rest = ~closed
+        if np.any(rest):
+            xm[rest, 0], xm[rest, 1] = _closest_2d(e0, e1, ym[rest, 0], ym[rest, 1])
+            xm[rest, 2] = 0.0
+        x[m] = xm
+    return x
+
+
+def ellipsoid_signed_distance(local_points: ArrayLike, semi_axes: ArrayLike) -> tuple[FloatArray, FloatArray]:
+    """Signed distance (negative inside) and closest surface point for points given in the
+    ellipsoid's own frame (centre at the origin, axes along x, y, z with semi-axes a, b, c).
+
+    Returns ``(distance, closest)`` with shapes ``(...)`` and ``(..., 3)``.
+    """
+    p = np.asarray(local_points, dtype=float)
+    e = np.asarray(semi_axes, dtype=float)
+    if e.shape != (3,) or not np.all(np.isfinite(e)) or np.any(e <= 0):
+        raise KnitcapError(f"semi-axes must be three finite numbers > 0, got {e.tolist()}")
+    if p.shape[-1:] != (3,):
+        raise KnitcapError(f"points must have shape (..., 3), got {p.shape}")
+    if not np.all(np.isfinite(p)):
+        raise KnitcapError("points must be finite (no NaN or inf)")
+    shape = p.shape[:-1]
+    flat = p.reshape(-1, 3)
+    order = np.argsort(-e, kind="stable")  # e0 >= e1 >= e2
+    es = e[order]
+    signs = np.where(flat < 0, -1.0, 1.0)
+    y = np.abs(flat)[:, order]
+    xs = _closest_sorted(es, y)
+    closest_sorted = np.empty_like(xs)
+    closest_sorted[:, order] = xs
+    closest = closest_sorted * signs
+    dist = np.linalg.norm(flat - closest, axis=1)
+    inside = np.sum((flat / e) ** 2, axis=1) < 1.0
+    dist = np.where(inside, -dist, dist)
+    return dist.reshape(shape), closest.reshape(*shape, 3)

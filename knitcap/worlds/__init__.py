@@ -1,0 +1,27 @@
+"""Worlds to learn in: one file (or folder) a world, all behind :class:`~knitcap.worlds.base.World`.
+
+``WORLDS`` maps a world's command-line name to the import path of its class, imported lazily so
+that the toy world does not pull in MuJoCo.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+from knitcap.errors import KnitcapError
+
+WORLDS: dict[str, str] = {
+    "toy": "knitcap.worlds.toy:ToyWorld",
+    "cloth": "knitcap.worlds.cloth.world:ClothWorld",
+}
+
+
+def world_class(name: str) -> Any:
+    """The class of the world called ``name``."""
+    try:
+        target = WORLDS[name]
+    except KeyError:
+        raise KnitcapError(f"unknown world {name!r}; choose one of {', '.join(WORLDS)}") from None
+    module, _, attr = target.partition(":")
+    return getattr(importlib.import_module(module), attr)
