@@ -22,7 +22,7 @@ COMMAND_MODULES = (
 )
 
 
-def build_app():  # noqa: ANN201 - typer.Typer
+def build_app():
     """The application with every command module registered."""
     from knitcap.cli.app import app
 

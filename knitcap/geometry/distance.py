@@ -8,10 +8,15 @@ is the unique root of
     G(s) = sum_i (r_i z_i / (s + r_i))^2 - 1,   z_i = y_i / e_i,
 
 on the interval [z2 - 1, |r z| - 1] (or [z2 - 1, 0] inside): G is strictly decreasing there, so
-bisection to machine precision is robust. Points on a coordinate plane of the smaller axes are
-the degenerate cases; they reduce to the 2-D (ellipse) problem or, inside the ellipsoid near the
+bisection to machine precision is robust. We bisect on q = s + 1 in [z2, |r z|] (or [z2, 1]),
+which keeps full relative precision where the root nears its pole at s = -1 (a point close
+to the plane of the two larger axes), where Eberly's s loses digits.
+
+Points on a coordinate plane of the smaller axes are the degenerate cases; they reduce to the 2-D (ellipse) problem or, inside the ellipsoid near the
 (e0, e1)-plane, to a closed form. All of it is vectorised over many points: the bisection runs on
 the still-unconverged subset until every interval stops shrinking (typically 50-60 halvings).
+A coordinate below 1e-12 of its semi-axis counts as zero, so the degenerate branches also take
+points that are numerically on a coordinate plane.
 """
 
 from __future__ import annotations
@@ -28,7 +33,9 @@ FloatArray = NDArray[np.float64]
 _MAX_HALVINGS = 1100  # more than enough for any float64 interval to collapse
 
 
-def _bisect(s0: FloatArray, s1: FloatArray, g: Callable[[FloatArray, NDArray[np.intp]], FloatArray]) -> FloatArray:
+def _bisect(
+    s0: FloatArray, s1: FloatArray, g: Callable[[FloatArray, NDArray[np.intp]], FloatArray]
+) -> FloatArray:
     """Vectorised bisection for the decreasing functions G on [s0, s1]; ``g(s, idx)`` evaluates G
     at ``s`` for the entries ``idx``. Stops per entry when the midpoint equals an end point (the
     interval cannot shrink in float64) or G is exactly 0, as Eberly's reference code does."""
@@ -64,18 +71,19 @@ def _closest_2d(e0: float, e1: float, y0: FloatArray, y1: FloatArray) -> tuple[F
         gval = z0 * z0 + z1 * z1 - 1.0
         r0 = (e0 / e1) ** 2
         n0 = r0 * z0
-        s0 = z1 - 1.0
-        s1 = np.where(gval < 0, 0.0, np.hypot(n0, z1) - 1.0)
+        # bisect on q = s + 1 rather than s, so that q keeps full relative precision near its pole
+        q0 = z1
+        q1 = np.where(gval < 0, 1.0, np.hypot(n0, z1))
 
-        def g(s: FloatArray, idx: NDArray[np.intp]) -> FloatArray:
-            ra = n0[idx] / (s + r0)
-            rb = z1[idx] / (s + 1.0)
+        def g(q: FloatArray, idx: NDArray[np.intp]) -> FloatArray:
+            ra = n0[idx] / (q + (r0 - 1.0))
+            rb = z1[idx] / q
             return ra * ra + rb * rb - 1.0
 
-        sbar = _bisect(s0, s1, g)
+        qbar = _bisect(q0, q1, g)
         on = gval == 0
-        x0[gen] = np.where(on, y0[gen], r0 * y0[gen] / (sbar + r0))
-        x1[gen] = np.where(on, y1[gen], y1[gen] / (sbar + 1.0))
+        x0[gen] = np.where(on, y0[gen], r0 * y0[gen] / (qbar + (r0 - 1.0)))
+        x1[gen] = np.where(on, y1[gen], y1[gen] / qbar)
 
     y0zero = (y1 > 0) & ~(y0 > 0)
     x0[y0zero] = 0.0
@@ -109,18 +117,19 @@ def _closest_sorted(e: FloatArray, y: FloatArray) -> FloatArray:
         n0 = r0 * z[:, 0]
         n1 = r1 * z[:, 1]
         z2 = z[:, 2]
-        s0 = z2 - 1.0
-        s1 = np.where(gval < 0, 0.0, np.sqrt(n0 * n0 + n1 * n1 + z2 * z2) - 1.0)
+        q0 = z2  # q = s + 1, see _closest_2d
+        q1 = np.where(gval < 0, 1.0, np.sqrt(n0 * n0 + n1 * n1 + z2 * z2))
+        d0, d1 = r0 - 1.0, r1 - 1.0
 
-        def g(s: FloatArray, idx: NDArray[np.intp]) -> FloatArray:
-            ra = n0[idx] / (s + r0)
-            rb = n1[idx] / (s + r1)
-            rc = z2[idx] / (s + 1.0)
+        def g(q: FloatArray, idx: NDArray[np.intp]) -> FloatArray:
+            ra = n0[idx] / (q + d0)
+            rb = n1[idx] / (q + d1)
+            rc = z2[idx] / q
             return ra * ra + rb * rb + rc * rc - 1.0
 
-        sbar = _bisect(s0, s1, g)
+        qbar = _bisect(q0, q1, g)
         on = (gval == 0)[:, None]
-        xs = np.stack([r0 * y0[gen] / (sbar + r0), r1 * y1[gen] / (sbar + r1), y2[gen] / (sbar + 1.0)], axis=1)
+        xs = np.stack([r0 * y0[gen] / (qbar + d0), r1 * y1[gen] / (qbar + d1), y2[gen] / qbar], axis=1)
         x[gen] = np.where(on, y[gen], xs)
 
     m = pos2 & (y1 > 0) & ~(y0 > 0)  # on the (e1, e2)-plane
@@ -179,6 +188,10 @@ def ellipsoid_signed_distance(local_points: ArrayLike, semi_axes: ArrayLike) -> 
     es = e[order]
     signs = np.where(flat < 0, -1.0, 1.0)
     y = np.abs(flat)[:, order]
+    # A component below 1e-12 of its semi-axis is snapped to 0 (the degenerate branch): the root s
+    # then sits within float64 spacing of its pole and x_i = r_i y_i / (s + r_i) would lose every
+    # digit. The distance moves by at most 1e-12 * e_i (it is 1-Lipschitz in y).
+    y = np.where(y < es * 1e-12, 0.0, y)
     xs = _closest_sorted(es, y)
     closest_sorted = np.empty_like(xs)
     closest_sorted[:, order] = xs

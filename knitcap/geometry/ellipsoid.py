@@ -93,14 +93,14 @@ class Ellipsoid:
         semi_axes: ArrayLike,
     ) -> Ellipsoid:
         """Build from C, the paper's (alpha, beta, gamma) and (a, b, c)."""
-        return cls(np.asarray(center, float), rotation_from_angles(alpha, beta, gamma),
-                   np.asarray(semi_axes, float))
+        return cls(
+            np.asarray(center, float), rotation_from_angles(alpha, beta, gamma), np.asarray(semi_axes, float)
+        )
 
     @classmethod
     def from_rotation(cls, center: ArrayLike, head2world: ArrayLike, semi_axes: ArrayLike) -> Ellipsoid:
         """Build from C, a rotation matrix with columns u, v, w, and (a, b, c)."""
-        return cls(np.asarray(center, float), np.asarray(head2world, float),
-                   np.asarray(semi_axes, float))
+        return cls(np.asarray(center, float), np.asarray(head2world, float), np.asarray(semi_axes, float))
 
     # ------------------------------------------------------------------ properties
     @property
@@ -208,8 +208,9 @@ class Ellipsoid:
         except (KeyError, TypeError) as exc:
             raise KnitcapError(f"ellipsoid needs center, rotation and semi_axes; missing {exc}") from None
         try:
-            return cls.from_rotation(np.asarray(center, float), np.asarray(rotation, float),
-                                     np.asarray(semi_axes, float))
+            return cls.from_rotation(
+                np.asarray(center, float), np.asarray(rotation, float), np.asarray(semi_axes, float)
+            )
         except (TypeError, ValueError) as exc:
             if isinstance(exc, KnitcapError):
                 raise

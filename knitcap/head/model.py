@@ -50,8 +50,10 @@ class HeadModel:
             data["nose_tip"] = np.asarray(self.nose_tip, float).tolist()
         if self.symmetry_plane is not None:
             point, normal = self.symmetry_plane
-            data["symmetry_plane"] = {"point": np.asarray(point, float).tolist(),
-                                      "normal": np.asarray(normal, float).tolist()}
+            data["symmetry_plane"] = {
+                "point": np.asarray(point, float).tolist(),
+                "normal": np.asarray(normal, float).tolist(),
+            }
         for key, value in self.extra.items():
             data.setdefault(key, value)
         return data
@@ -66,18 +68,35 @@ class HeadModel:
         ellipsoid = Ellipsoid.from_dict(data)
         nose = data.get("nose_tip")
         plane = data.get("symmetry_plane")
-        known = {"schema", "frame_id", "center", "rotation", "semi_axes", "alpha", "beta", "gamma",
-                 "nose_tip", "symmetry_plane"}
+        known = {
+            "schema",
+            "frame_id",
+            "center",
+            "rotation",
+            "semi_axes",
+            "alpha",
+            "beta",
+            "gamma",
+            "nose_tip",
+            "symmetry_plane",
+        }
         try:
             nose_arr = None if nose is None else np.asarray(nose, float).reshape(3)
             plane_t = None
             if plane is not None:
-                plane_t = (np.asarray(plane["point"], float).reshape(3),
-                           np.asarray(plane["normal"], float).reshape(3))
+                plane_t = (
+                    np.asarray(plane["point"], float).reshape(3),
+                    np.asarray(plane["normal"], float).reshape(3),
+                )
         except (TypeError, ValueError, KeyError) as exc:
             raise KnitcapError(f"{source}: malformed nose_tip or symmetry_plane ({exc})") from None
-        return cls(ellipsoid=ellipsoid, frame_id=str(data.get("frame_id", "world")), nose_tip=nose_arr,
-                   symmetry_plane=plane_t, extra={k: v for k, v in data.items() if k not in known})
+        return cls(
+            ellipsoid=ellipsoid,
+            frame_id=str(data.get("frame_id", "world")),
+            nose_tip=nose_arr,
+            symmetry_plane=plane_t,
+            extra={k: v for k, v in data.items() if k not in known},
+        )
 
     @classmethod
     def from_semi_axes(cls, a: float, b: float, c: float, frame_id: str = "world") -> HeadModel:

@@ -54,14 +54,21 @@ class Outcome:
         return self.label != "failed"
 
     def to_dict(self) -> dict[str, Any]:
-        return {"outcome": self.label, "theta_fail": self.theta_fail, "phi_mean": self.phi_mean,
-                "details": self.details}
+        return {
+            "outcome": self.label,
+            "theta_fail": self.theta_fail,
+            "phi_mean": self.phi_mean,
+            "details": self.details,
+        }
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> Outcome:
-        return cls(label=data["outcome"], phi_mean=float(data["phi_mean"]),
-                   theta_fail=None if data.get("theta_fail") is None else float(data["theta_fail"]),
-                   details=dict(data.get("details") or {}))
+        return cls(
+            label=data["outcome"],
+            phi_mean=float(data["phi_mean"]),
+            theta_fail=None if data.get("theta_fail") is None else float(data["theta_fail"]),
+            details=dict(data.get("details") or {}),
+        )
 
 
 def objective(

@@ -49,9 +49,7 @@ def validate_controls(controls: ArrayLike) -> FloatArray:
     bad = (c < 0) | (c > PHI_MAX)
     if np.any(bad):
         i = int(np.argmax(bad))
-        raise KnitcapError(
-            f"control point {i + 1} is {c[i]:.6g} rad, outside [0, pi/2] = [0, {PHI_MAX:.6f}]"
-        )
+        raise KnitcapError(f"control point {i + 1} is {c[i]:.6g} rad, outside [0, pi/2] = [0, {PHI_MAX:.6f}]")
     return c
 
 
@@ -67,7 +65,9 @@ class Policy:
         c = validate_controls(self.controls)
         c.setflags(write=False)
         object.__setattr__(self, "controls", c)
-        object.__setattr__(self, "_spline", BSpline(clamped_uniform_knots(c.size), c, DEGREE, extrapolate=False))
+        object.__setattr__(
+            self, "_spline", BSpline(clamped_uniform_knots(c.size), c, DEGREE, extrapolate=False)
+        )
 
     @property
     def n_controls(self) -> int:
@@ -76,6 +76,12 @@ class Policy:
     @property
     def knots(self) -> FloatArray:
         return self._spline.t
+
+    def greville(self) -> FloatArray:
+        """The Greville abscissae: the theta each control point belongs to (for drawing the
+        control polygon)."""
+        t = self.knots
+        return np.array([t[i + 1 : i + DEGREE + 1].mean() for i in range(self.n_controls)])
 
     def phi(self, theta: ArrayLike) -> FloatArray:
         """B(theta): the azimuth at polar angles theta in [0, pi]."""

@@ -1,0 +1,72 @@
+"""``knitcap trajectory``: a head file and control points to the timed poses of both hands (§IV)."""
+
+from __future__ import annotations
+
+import time
+from enum import StrEnum
+from pathlib import Path
+
+import typer
+
+from knitcap.cli.app import app
+from knitcap.cli.options import parse_floats
+
+
+class TrajectoryFormat(StrEnum):
+    json = "json"
+    csv = "csv"
+    npz = "npz"
+    ros = "ros"
+
+
+@app.command("trajectory")
+def trajectory_cmd(
+    head: Path = typer.Option(..., "--head", help="Head model file (knitcap.head/1 JSON, from fit-head)."),
+    controls: str = typer.Option(
+        ..., "--controls", help="B-spline control points phi_1..phi_N in rad, e.g. 0.9,0.8,0.7,0.7,0.8,0.9"
+    ),
+    out: Path = typer.Option(..., "--out", help="Output trajectory file."),
+    delta: float = typer.Option(0.01, "--delta", help="Fingertip distance from the ellipsoid, m."),
+    samples: int = typer.Option(100, "--samples", help="Number of poses along the path."),
+    duration: float = typer.Option(10.0, "--duration", help="Duration of the path, s."),
+    fmt: TrajectoryFormat | None = typer.Option(
+        None, "--format", help="json | csv | npz | ros (default: from --out's suffix)."
+    ),
+    ros_version: int = typer.Option(2, "--ros-version", help="ROS message flavour for --format ros: 1 or 2."),
+    plot: Path | None = typer.Option(
+        None, "--plot", help="Also draw the path and the hand frames to this PNG."
+    ),
+    no_constraints: bool = typer.Option(
+        False, "--no-constraints", help="Pure eqs. (2)-(4), no safety limits."
+    ),
+) -> None:
+    """Build the timed poses of both hands from a head model and a policy (paper §IV)."""
+    from knitcap.head.model import load_head
+    from knitcap.policy.constraints import Constraints
+    from knitcap.policy.export import save_trajectory
+    from knitcap.policy.spline import Policy
+    from knitcap.policy.trajectory import DualArmTrajectory
+
+    model = load_head(head)
+    policy = Policy(parse_floats(controls, "--controls"))
+    start = time.perf_counter()
+    traj = DualArmTrajectory.from_policy(
+        model.ellipsoid,
+        policy,
+        duration=duration,
+        samples=samples,
+        delta=delta,
+        constraints=Constraints.none() if no_constraints else Constraints(),
+        frame_id=model.frame_id,
+    )
+    elapsed = time.perf_counter() - start
+    save_trajectory(traj, out, fmt.value if fmt else None, ros_version=ros_version)
+    if plot:
+        from knitcap.policy.plot import plot_trajectory
+
+        plot_trajectory(traj, model.ellipsoid, plot)
+    typer.echo(
+        f"wrote {out} ({samples} poses over {duration:g} s, frame {model.frame_id}, min hand distance "
+        f"{traj.hand_distance().min():.3f} m, built in {elapsed * 1e3:.1f} ms)"
+        + (f"; plot {plot}" if plot else "")
+    )
