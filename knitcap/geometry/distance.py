@@ -12,11 +12,11 @@ bisection to machine precision is robust. We bisect on q = s + 1 in [z2, |r z|] 
 which keeps full relative precision where the root nears its pole at s = -1 (a point close
 to the plane of the two larger axes), where Eberly's s loses digits.
 
-Points on a coordinate plane of the smaller axes are the degenerate cases; they reduce to the 2-D (ellipse) problem or, inside the ellipsoid near the
-(e0, e1)-plane, to a closed form. All of it is vectorised over many points: the bisection runs on
-the still-unconverged subset until every interval stops shrinking (typically 50-60 halvings).
-A coordinate below 1e-12 of its semi-axis counts as zero, so the degenerate branches also take
-points that are numerically on a coordinate plane.
+Points on a coordinate plane of the smaller axes are the degenerate cases; they reduce to the
+2-D (ellipse) problem or, inside the ellipsoid near the (e0, e1)-plane, to a closed form. All of
+it is vectorised over many points: the bisection runs on the still-unconverged subset until every
+interval stops shrinking (typically 50-60 halvings). A coordinate below 1e-12 of its semi-axis
+counts as zero, so the degenerate branches also take points numerically on a coordinate plane.
 """
 
 from __future__ import annotations
