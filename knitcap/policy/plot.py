@@ -94,3 +94,48 @@ def plot_trajectory(
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def plot_constraints(path: str | os.PathLike[str], controls: tuple[float, ...] = (1.45, 1.2, 0.15, 0.3, 1.2, 1.45),
+                     semi_axes: tuple[float, float, float] = (0.075, 0.10, 0.10)) -> None:
+    """The figure of ``docs/constraints.md``: for one demanding policy (high at both poles, low at the
+    ears), each constrained quantity along theta with and without the limits."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from knitcap.policy.constraints import Constraints, forearm_half_angle
+    from knitcap.policy.spline import Policy
+
+    head = Ellipsoid.from_angles([0, 0, 0], 0, 0, 0, semi_axes)
+    cons = Constraints()
+    policy = Policy(controls)
+    raw = DualArmTrajectory.from_policy(head, policy, samples=721, constraints=Constraints.none())
+    lim = DualArmTrajectory.from_policy(head, policy, samples=721, constraints=cons)
+    deg = np.degrees
+    fig, axes = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
+    panels = [
+        ("pull-vector elevation (deg)", lambda tr: deg(np.arcsin(np.clip(tr.right.p[:, 2], -1, 1))),
+         [(deg(cons.max_pull_up), "max_pull_up"), (-deg(cons.max_pull_down), "-max_pull_down")]),
+        ("horizontal forearm angle (deg)", lambda tr: deg(2 * forearm_half_angle(tr.right.p)),
+         [(deg(cons.max_forearm_angle), "max_forearm_angle")]),
+        ("hand distance (m)", lambda tr: tr.hand_distance(), [(cons.min_hand_distance, "min_hand_distance")]),
+        ("angle of o from the tangent-frame o (deg)",
+         lambda tr: deg(np.arccos(np.clip(np.sum(tr.right.o * raw.right.o, axis=1), -1, 1))), []),
+    ]
+    for ax, (label, fn, limits) in zip(axes.flat, panels, strict=True):
+        ax.plot(raw.theta, fn(raw), color="0.6", linestyle="--", label="eqs. (2)-(4) alone")
+        ax.plot(lim.theta, fn(lim), color="tab:blue", label="with the constraints")
+        for value, name in limits:
+            ax.axhline(value, color="tab:red", linewidth=0.8)
+            ax.annotate(name, (0.05, value), color="tab:red", fontsize=8, va="bottom")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    for ax in axes[1]:
+        ax.set_xlabel("theta (rad): back pole -> front pole")
+    axes[0, 0].legend(loc="lower left", fontsize=8)
+    fig.suptitle(f"Safety constraints along phi = B(theta), controls {list(controls)}, head {semi_axes} m (right hand)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
