@@ -19,5 +19,11 @@ def run() -> dict:
         DualArmTrajectory.from_policy(head, policy, samples=1000)
         times.append(time.perf_counter() - start)
     median_ms = statistics.median(times) * 1e3
-    return {"samples": 1000, "repeats": 30, "median_ms": round(median_ms, 3), "min_ms": round(min(times) * 1e3, 3),
-            "target_ms": 50.0, "target_met": median_ms < 50.0}
+    return {
+        "samples": 1000,
+        "repeats": 30,
+        "median_ms": round(median_ms, 3),
+        "min_ms": round(min(times) * 1e3, 3),
+        "target_ms": 50.0,
+        "target_met": median_ms < 50.0,
+    }

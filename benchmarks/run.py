@@ -21,8 +21,12 @@ HERE = Path(__file__).resolve().parent
 
 
 def machine() -> dict[str, object]:
-    return {"cpus": os.cpu_count(), "python": platform.python_version(), "platform": platform.platform(),
-            "processor": platform.processor() or platform.machine()}
+    return {
+        "cpus": os.cpu_count(),
+        "python": platform.python_version(),
+        "platform": platform.platform(),
+        "processor": platform.processor() or platform.machine(),
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -43,11 +47,18 @@ def main(argv: list[str] | None = None) -> int:
         print(f"[bench] {name} ...", flush=True)
         start = time.perf_counter()
         result = module.run()
-        result = {"benchmark": name, "wall_s": round(time.perf_counter() - start, 3), "machine": machine(),
-                  "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), **result}
+        result = {
+            "benchmark": name,
+            "wall_s": round(time.perf_counter() - start, 3),
+            "machine": machine(),
+            "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+            **result,
+        }
         (args.out / f"{name}.json").write_text(json.dumps(result, indent=2) + "\n")
         ok = result.get("target_met", True)
-        print(f"[bench] {name}: {json.dumps({k: v for k, v in result.items() if k != 'machine'})}", flush=True)
+        print(
+            f"[bench] {name}: {json.dumps({k: v for k, v in result.items() if k != 'machine'})}", flush=True
+        )
         if not ok:
             failed.append(name)
     if failed:

@@ -38,15 +38,22 @@ def run_demo(out: Path, echo: Callable[[str], None] = print) -> DemoResult:
     result.files["head"] = out / "head.json"
     policy = Policy(DEMO_CONTROLS)
     start = time.perf_counter()
-    traj = DualArmTrajectory.from_policy(head.ellipsoid, policy, duration=10.0, samples=100, frame_id=head.frame_id)
+    traj = DualArmTrajectory.from_policy(
+        head.ellipsoid, policy, duration=10.0, samples=100, frame_id=head.frame_id
+    )
     result.numbers["trajectory_build_ms"] = (time.perf_counter() - start) * 1e3
     result.numbers["min_hand_distance_m"] = float(traj.hand_distance().min())
     for fmt in FORMATS:
         path = out / f"trajectory.{fmt if fmt != 'ros' else 'ros.json'}"
         save_trajectory(traj, path, fmt)
         result.files[f"trajectory_{fmt}"] = path
-    plot_trajectory(traj, head.ellipsoid, out / "trajectory.png", title="Default policy on a mannequin-sized head")
+    plot_trajectory(
+        traj, head.ellipsoid, out / "trajectory.png", title="Default policy on a mannequin-sized head"
+    )
     result.files["trajectory_plot"] = out / "trajectory.png"
-    echo(f"policy space: {traj.samples} poses of both hands in {result.numbers['trajectory_build_ms']:.1f} ms, "
-         f"hands at least {result.numbers['min_hand_distance_m']:.3f} m apart")
+    echo(
+        f"policy space: {traj.samples} poses of both hands in "
+        f"{result.numbers['trajectory_build_ms']:.1f} ms, "
+        f"hands at least {result.numbers['min_hand_distance_m']:.3f} m apart"
+    )
     return result

@@ -10,7 +10,9 @@ from knitcap.cli.app import app
 
 
 @app.command("demo")
-def demo_cmd(out: Path = typer.Option(Path("out"), "--out", help="Folder for everything the demo writes.")) -> None:
+def demo_cmd(
+    out: Path = typer.Option(Path("out"), "--out", help="Folder for everything the demo writes."),
+) -> None:
     """Run the whole pipeline on embedded defaults and write its files into --out."""
     from knitcap.demo import run_demo
 

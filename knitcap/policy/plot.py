@@ -96,8 +96,11 @@ def plot_trajectory(
     plt.close(fig)
 
 
-def plot_constraints(path: str | os.PathLike[str], controls: tuple[float, ...] = (1.45, 1.2, 0.15, 0.3, 1.2, 1.45),
-                     semi_axes: tuple[float, float, float] = (0.075, 0.10, 0.10)) -> None:
+def plot_constraints(
+    path: str | os.PathLike[str],
+    controls: tuple[float, ...] = (1.45, 1.2, 0.15, 0.3, 1.2, 1.45),
+    semi_axes: tuple[float, float, float] = (0.075, 0.10, 0.10),
+) -> None:
     """The figure of ``docs/constraints.md``: for one demanding policy (high at both poles, low at the
     ears), each constrained quantity along theta with and without the limits."""
     import matplotlib
@@ -116,13 +119,22 @@ def plot_constraints(path: str | os.PathLike[str], controls: tuple[float, ...] =
     deg = np.degrees
     fig, axes = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
     panels = [
-        ("pull-vector elevation (deg)", lambda tr: deg(np.arcsin(np.clip(tr.right.p[:, 2], -1, 1))),
-         [(deg(cons.max_pull_up), "max_pull_up"), (-deg(cons.max_pull_down), "-max_pull_down")]),
-        ("horizontal forearm angle (deg)", lambda tr: deg(2 * forearm_half_angle(tr.right.p)),
-         [(deg(cons.max_forearm_angle), "max_forearm_angle")]),
+        (
+            "pull-vector elevation (deg)",
+            lambda tr: deg(np.arcsin(np.clip(tr.right.p[:, 2], -1, 1))),
+            [(deg(cons.max_pull_up), "max_pull_up"), (-deg(cons.max_pull_down), "-max_pull_down")],
+        ),
+        (
+            "horizontal forearm angle (deg)",
+            lambda tr: deg(2 * forearm_half_angle(tr.right.p)),
+            [(deg(cons.max_forearm_angle), "max_forearm_angle")],
+        ),
         ("hand distance (m)", lambda tr: tr.hand_distance(), [(cons.min_hand_distance, "min_hand_distance")]),
-        ("angle of o from the tangent-frame o (deg)",
-         lambda tr: deg(np.arccos(np.clip(np.sum(tr.right.o * raw.right.o, axis=1), -1, 1))), []),
+        (
+            "angle of o from the tangent-frame o (deg)",
+            lambda tr: deg(np.arccos(np.clip(np.sum(tr.right.o * raw.right.o, axis=1), -1, 1))),
+            [],
+        ),
     ]
     for ax, (label, fn, limits) in zip(axes.flat, panels, strict=True):
         ax.plot(raw.theta, fn(raw), color="0.6", linestyle="--", label="eqs. (2)-(4) alone")
@@ -135,7 +147,9 @@ def plot_constraints(path: str | os.PathLike[str], controls: tuple[float, ...] =
     for ax in axes[1]:
         ax.set_xlabel("theta (rad): back pole -> front pole")
     axes[0, 0].legend(loc="lower left", fontsize=8)
-    fig.suptitle(f"Safety constraints along phi = B(theta), controls {list(controls)}, head {semi_axes} m (right hand)")
+    fig.suptitle(
+        f"Safety constraints along phi = B(theta), controls {list(controls)}, head {semi_axes} m (right hand)"
+    )
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
