@@ -1,3 +1,203 @@
-"""Commands of this group register on knitcap.cli.app.app when imported."""
+"""``knitcap console``: the operator's console in the browser (paper §VII-C).
+
+Heavy imports (FastAPI, uvicorn, roslibpy, MuJoCo) live inside the command function.
+"""
 
 from __future__ import annotations
+
+import ipaddress
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+import typer
+
+from knitcap.cli.app import app
+from knitcap.errors import KnitcapError
+
+DRIVERS = ("sim", "ros", "command")
+SIM_WORLDS = ("cloth", "toy")
+
+
+def is_loopback(host: str) -> bool:
+    """Whether ``host`` names a loopback address (127.0.0.0/8, ::1 or "localhost")."""
+    if host.strip().lower() == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host.strip("[]")).is_loopback
+    except ValueError:
+        return False
+
+
+def resolve_token(host: str, token: str | None, no_token: bool) -> tuple[str | None, bool]:
+    """The token to require (None: none) and whether it was generated. Any address other than
+    loopback needs a token; ``--no-token`` with such an address is refused."""
+    if token is not None and no_token:
+        raise KnitcapError("--token and --no-token exclude each other")
+    if token is not None:
+        if len(token) < 8:
+            raise KnitcapError("--token must be at least 8 characters long")
+        return token, False
+    if is_loopback(host):
+        return None, False
+    if no_token:
+        raise KnitcapError(
+            f"--host {host} is not a loopback address: the console needs a token there "
+            "(give --token T, or leave both out to have one generated); --no-token is refused"
+        )
+    import secrets
+
+    return secrets.token_urlsafe(24), True
+
+
+def build_driver(
+    driver: str,
+    *,
+    head: Any,
+    speed: float,
+    sim_world: str,
+    out: Path,
+    rosbridge: str,
+    ros_version: int,
+    topics: dict[str, str],
+    command: str | None,
+    stop_on_slip: bool,
+) -> Any:
+    """The robot driver the options describe."""
+    if driver == "sim":
+        from knitcap.worlds.robot.sim import SimDriver
+
+        if sim_world not in SIM_WORLDS:
+            raise KnitcapError(f"--sim-world must be one of {', '.join(SIM_WORLDS)}, got {sim_world!r}")
+        world = None
+        if sim_world == "toy":
+            from knitcap.worlds.toy import ToyWorld
+
+            world = ToyWorld.create()
+        return SimDriver(world, head=head, speed=speed, stop_on_slip=stop_on_slip)
+    if driver == "ros":
+        from knitcap.worlds.robot.ros import RosDriver, RosTopics
+
+        return RosDriver(rosbridge, ros_version=ros_version, topics=RosTopics(**topics))
+    if driver == "command":
+        from knitcap.worlds.robot.command import CommandDriver
+
+        if not command:
+            raise KnitcapError('--driver command needs --command "PROGRAM ARGS {trajectory}"')
+        return CommandDriver(command, out / "trajectories")
+    raise KnitcapError(f"--driver must be one of {', '.join(DRIVERS)}, got {driver!r}")
+
+
+@app.command("console")
+def console(
+    db: Path = typer.Option(..., "--db", help="SQLite session store (created if missing)."),
+    driver: str = typer.Option("sim", "--driver", help="sim | ros | command."),
+    head: Path | None = typer.Option(
+        None, "--head", help="Head model (knitcap.head/1 JSON); needed by ros, command."
+    ),
+    host: str = typer.Option("127.0.0.1", "--host", help="Address to listen on (loopback by default)."),
+    port: int = typer.Option(8765, "--port", help="TCP port."),
+    token: str | None = typer.Option(None, "--token", help="Token every request must carry."),
+    no_token: bool = typer.Option(False, "--no-token", help="No token (refused unless --host is loopback)."),
+    out: Path | None = typer.Option(
+        None, "--out", help="Output folder for exports (default: DB name + -console)."
+    ),
+    duration: float = typer.Option(10.0, "--duration", help="Duration of a rollout's path (s)."),
+    samples: int = typer.Option(100, "--samples", help="Poses per trajectory."),
+    speed: float = typer.Option(
+        1.0, "--speed", help="sim: clock speed (1 = real time, 10 = ten times faster)."
+    ),
+    sim_world: str = typer.Option(
+        "cloth", "--sim-world", help="sim: cloth (MuJoCo) or toy (fast rehearsal)."
+    ),
+    stop_on_slip: bool = typer.Option(
+        False, "--stop-on-slip", help="sim: stop by itself when the cap slips."
+    ),
+    rosbridge: str = typer.Option("ws://127.0.0.1:9090", "--rosbridge", help="ros: rosbridge websocket URL."),
+    ros_version: int = typer.Option(2, "--ros-version", help="ros: 1 or 2 (message type names, durations)."),
+    topic_trajectory: str = typer.Option(
+        "/knitcap/trajectory",
+        "--topic-trajectory",
+        help="ros: trajectory_msgs/MultiDOFJointTrajectory topic.",
+    ),
+    topic_left_poses: str = typer.Option(
+        "/knitcap/left_poses", "--topic-left-poses", help="ros: geometry_msgs/PoseArray of the left hand."
+    ),
+    topic_right_poses: str = typer.Option(
+        "/knitcap/right_poses", "--topic-right-poses", help="ros: geometry_msgs/PoseArray of the right hand."
+    ),
+    topic_prepare: str = typer.Option(
+        "/knitcap/prepare", "--topic-prepare", help="ros: geometry_msgs/PoseArray start poses to move to."
+    ),
+    topic_progress: str = typer.Option(
+        "/knitcap/progress", "--topic-progress", help="ros: std_msgs/Float64 progress (current theta, rad)."
+    ),
+    topic_status: str = typer.Option(
+        "/knitcap/status",
+        "--topic-status",
+        help="ros: std_msgs/String robot status (ready, done, stopped, error...).",
+    ),
+    topic_stop: str = typer.Option("/knitcap/stop", "--topic-stop", help="ros: std_msgs/Empty stop topic."),
+    command: str | None = typer.Option(
+        None,
+        "--command",
+        help="command: program run per rollout; "
+        "{trajectory} is replaced by the trajectory file (else appended).",
+    ),
+) -> None:
+    """Run the operator's console: a web page to run, STOP and label rollouts on the robot."""
+    if not 0 < port < 65536:
+        raise KnitcapError(f"--port must lie in 1..65535, got {port}")
+    if not (math.isfinite(speed) and speed > 0):
+        raise KnitcapError(f"--speed must be > 0, got {speed}")
+    if driver not in DRIVERS:
+        raise KnitcapError(f"--driver must be one of {', '.join(DRIVERS)}, got {driver!r}")
+    tok, generated = resolve_token(host, token, no_token)
+    out_dir = out if out is not None else db.with_name(db.stem + "-console")
+
+    import uvicorn
+
+    from knitcap.console.core import Console
+    from knitcap.console.server import create_app
+
+    model = None
+    if head is not None:
+        from knitcap.head.model import load_head
+
+        model = load_head(head)
+    topics = {
+        "trajectory": topic_trajectory,
+        "left_poses": topic_left_poses,
+        "right_poses": topic_right_poses,
+        "prepare": topic_prepare,
+        "progress": topic_progress,
+        "status": topic_status,
+        "stop": topic_stop,
+    }
+    drv = build_driver(
+        driver,
+        head=model,
+        speed=speed,
+        sim_world=sim_world,
+        out=out_dir,
+        rosbridge=rosbridge,
+        ros_version=ros_version,
+        topics=topics,
+        command=command,
+        stop_on_slip=stop_on_slip,
+    )
+    con = Console(
+        db, drv, head=model, out=out_dir, duration=duration, samples=samples, require_head=driver != "sim"
+    )
+    try:
+        application = create_app(con, token=tok)
+        shown = f"[{host}]" if ":" in host else host
+        url = f"http://{shown}:{port}/" + (f"?token={tok}" if tok else "")
+        print(f"knitcap console: {driver} driver, store {db}, output {out_dir}", file=sys.stderr)
+        if generated:
+            print(f"knitcap console: generated token {tok}", file=sys.stderr)
+        print(f"knitcap console: open {url}", file=sys.stderr, flush=True)
+        uvicorn.run(application, host=host, port=port, log_level="warning", access_log=False)
+    finally:
+        con.close()
