@@ -1,0 +1,139 @@
+"""One depth cloud to the head ellipsoid: the whole of paper §III.
+
+    cloud -> (a) segment_head -> (b) find_symmetry_and_nose -> (c) fit_tilt -> (d) initial_ellipsoid
+          -> (e) refine_ellipsoid (Active-CMA-ES on the upper-head points) -> HeadModel
+
+The work happens in the fitting frame (+z up, see :mod:`knitcap.head.cloud_io`); the returned head
+is in the cloud's own frame. Its ``extra`` holds what ``knitcap.head/1`` files carry besides the
+ellipsoid: ``rmsd_upper_head`` (m, over all upper-head points), ``rmsd_history`` (m, per
+generation, on the objective's points), the initial ellipsoid, and the fit's bookkeeping.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from knitcap.errors import KnitcapError
+from knitcap.geometry.ellipsoid import Ellipsoid
+from knitcap.head.cloud_io import PointCloud, cloud_from_points
+from knitcap.head.heuristics import initial_ellipsoid
+from knitcap.head.model import HeadModel
+from knitcap.head.refine import refine_ellipsoid
+from knitcap.head.segment import segment_head
+from knitcap.head.symmetry import find_symmetry_and_nose
+from knitcap.head.tilt import fit_tilt, tilt_frame
+
+
+def upper_head_mask(points: ArrayLike, ellipsoid: Ellipsoid) -> np.ndarray:
+    """Points above the ellipsoid's uv-plane (paper §III-B: "the upper head points")."""
+    return (np.asarray(points, float) - ellipsoid.center) @ ellipsoid.w > 0
+
+
+def _subsample(n: int, k: int, rng: np.random.Generator) -> np.ndarray:
+    return np.arange(n) if n <= k else np.sort(rng.choice(n, size=k, replace=False))
+
+
+def fit_head(
+    cloud: PointCloud | ArrayLike,
+    *,
+    viewpoint: ArrayLike | None = None,
+    roi: tuple[float, float, float, float, float, float] | None = None,
+    generations: int = 30,
+    popsize: int = 8,
+    max_points: int = 2000,
+    seed: int = 1,
+    frame_id: str = "world",
+    on_generation: Callable[[int, float], None] | None = None,
+) -> HeadModel:
+    """Fit the head ellipsoid to one depth cloud (paper §III). ``cloud`` is a :class:`PointCloud`
+    or an (n x 3 / H x W x 3) array in metres with +z up; ``viewpoint`` overrides the cloud's
+    (fitting frame); without any viewpoint the symmetry search covers all directions. CMA-ES uses a
+    random subsample of at most ``max_points`` upper-head points (seeded); the reported RMSD uses
+    all of them. ``roi`` is a box in the fitting frame."""
+    t_start = time.perf_counter()
+    pc = cloud if isinstance(cloud, PointCloud) else cloud_from_points(cloud)
+    vp = pc.viewpoint if viewpoint is None else np.asarray(viewpoint, float)
+    pts = pc.points
+    timings: dict[str, float] = {}
+
+    t = time.perf_counter()
+    seg = segment_head(pts, vp, roi=roi)
+    head = pts[seg.head_index]
+    timings["segment"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    if viewpoint is None and not pc.viewpoint_known:
+        # no camera position: search every direction, and do not judge how the face is turned
+        sym = find_symmetry_and_nose(head, vp, search_deg=180.0, max_face_angle_deg=180.0)
+    else:
+        sym = find_symmetry_and_nose(head, vp)
+    timings["symmetry"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    tilt = fit_tilt(head, sym.nose_tip, sym.normal)
+    rot0 = tilt_frame(sym.normal, tilt.alpha)
+    timings["tilt"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    init = initial_ellipsoid(head, sym.nose_tip, rot0)
+    upper = head[upper_head_mask(head, init.ellipsoid)]
+    if len(upper) < 50:
+        raise KnitcapError(f"too few upper-head points ({len(upper)}) above the initial ellipsoid's centre")
+    rng = np.random.default_rng(seed)
+    sub = upper[_subsample(len(upper), max_points, rng)]
+    timings["initialise"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    ref = refine_ellipsoid(
+        init.ellipsoid, sym.nose_tip, sub, generations=generations, popsize=popsize, seed=seed,
+        on_generation=on_generation,
+    )  # fmt: skip
+    ell_fit = ref.ellipsoid
+    rmsd = float(np.sqrt(np.mean(ell_fit.signed_distance(upper) ** 2)))
+    timings["refine"] = time.perf_counter() - t
+    timings["total"] = time.perf_counter() - t_start
+
+    # Back to the cloud's own frame: fitting = cloud2fit @ cloud.
+    back = pc.cloud2fit.T
+    ell = Ellipsoid.from_rotation(back @ ell_fit.center, back @ ell_fit.head2world, ell_fit.semi_axes)
+    init_back = Ellipsoid.from_rotation(
+        back @ init.ellipsoid.center, back @ init.ellipsoid.head2world, init.ellipsoid.semi_axes
+    )
+    plane_normal = ell_fit.u
+    extra: dict[str, Any] = {
+        "units": "m",
+        "rmsd_upper_head": rmsd,
+        "rmsd_history": [float(x) for x in ref.rmsd_history],
+        "initial": init_back.to_dict(),
+        "fit": {
+            "source": pc.source,
+            "n_points_cloud": len(pts),
+            "n_head_points": len(head),
+            "n_upper_head_points": len(upper),
+            "n_objective_points": len(sub),
+            "generations": int(generations),
+            "popsize": int(popsize),
+            "seed": int(seed),
+            "evaluations": int(ref.evaluations),
+            "symmetry_measure": sym.measure,
+            "nose_ncc": sym.ncc,
+            "tilt_alpha_deg": math.degrees(tilt.alpha),
+            "gamma_prime_deg": math.degrees(float(ref.params[1])),
+            "d_vert": init.d_vert,
+            "timings_s": timings,
+            "viewpoint": (back @ vp).tolist(),
+        },
+    }
+    return HeadModel(
+        ellipsoid=ell,
+        frame_id=frame_id,
+        nose_tip=back @ sym.nose_tip,
+        symmetry_plane=(back @ sym.nose_tip, back @ plane_normal),
+        extra=extra,
+    )

@@ -1,0 +1,105 @@
+"""The head commands: render-depth -> fit-head -> a head file that trajectory reads; bad input exits 2."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from knitcap.cli import main
+from knitcap.head.model import load_head
+
+
+@pytest.fixture(scope="module")
+def rendered(tmp_path_factory):
+    d = tmp_path_factory.mktemp("head")
+    cloud = d / "c.ply"
+    assert (
+        main(
+            ["render-depth", "--mannequin", "--yaw", "10", "--head-position", "0.05,0,0", "--out", str(cloud)]
+        )
+        == 0
+    )
+    return d, cloud
+
+
+def test_render_then_fit_writes_the_head_file(rendered, capsys):
+    d, cloud = rendered
+    truth = json.loads((d / "c.ply.truth.json").read_text())
+    assert truth["schema"] == "knitcap.depth-truth/1"
+    assert np.allclose(np.asarray(truth["head"]["center"]), [0.05, 0.0, 0.0])
+    out = d / "h.json"
+    code = main(
+        ["fit-head", str(cloud), "--out", str(out), "--plot", str(d / "h.png"), "--history", str(d / "h.csv")]
+    )
+    assert code == 0
+    head = load_head(out)
+    data = json.loads(out.read_text())
+    for key in ("center", "rotation", "semi_axes", "alpha", "beta", "gamma", "nose_tip", "symmetry_plane",
+                "rmsd_upper_head", "rmsd_history"):  # fmt: skip
+        assert key in data
+    assert len(data["rmsd_history"]) == 31
+    assert np.linalg.norm(head.ellipsoid.center - [0.05, 0.0, 0.0]) < 0.02
+    assert (
+        head.ellipsoid.v[1] > 0.9
+    )  # v points from the back of the head to the face: +y turned by 10 degrees
+    assert (d / "h.png").stat().st_size > 10_000
+    assert (d / "h.csv").read_text().startswith("generation,rmsd_m")
+    assert main(["trajectory", "--head", str(out), "--controls", "0.9,0.8,0.7,0.7,0.8,0.9",
+                 "--out", str(d / "t.json")]) == 0  # fmt: skip
+
+
+def test_up_option_and_millimetres(rendered, tmp_path, capsys):
+    _, cloud = rendered
+    from knitcap.head.cloud_io import read_points
+
+    pts, vp = read_points(cloud)
+    # the same cloud with +y up, in millimetres
+    swap = np.column_stack([pts[:, 0], pts[:, 2], -pts[:, 1]]) * 1000.0
+    path = tmp_path / "mm.npy"
+    np.save(path, swap)
+    vp_mm = ",".join(f"{x:.3f}" for x in np.array([vp[0], vp[2], -vp[1]]) * 1000.0)
+    code = main(
+        [
+            "fit-head",
+            str(path),
+            "--up",
+            "y",
+            "--units",
+            "mm",
+            "--viewpoint",
+            vp_mm,
+            "--out",
+            str(tmp_path / "h.json"),
+        ]
+    )
+    assert code == 0
+    head = load_head(tmp_path / "h.json")
+    assert head.ellipsoid.w[1] > 0.95  # w along the cloud's up (+y)
+    capsys.readouterr()
+    assert main(["fit-head", str(path), "--up", "y", "--out", str(tmp_path / "h2.json")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert any("warning" in e and "millimetres" in e for e in err)
+    assert err[-1].startswith("knitcap: error:") and "millimetres" in err[-1]
+
+
+@pytest.mark.parametrize(
+    ("content", "message"),
+    [(b"", "empty"), (None, "invalid")],
+)
+def test_bad_clouds_exit_2_with_one_line(tmp_path, capsys, content, message):
+    path = tmp_path / ("e.ply" if content is not None else "nan.npy")
+    if content is None:
+        np.save(path, np.full((50, 3), np.nan))
+    else:
+        path.write_bytes(content)
+    assert main(["fit-head", str(path), "--out", str(tmp_path / "h.json")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("knitcap: error:") and message in err[0]
+    assert not (tmp_path / "h.json").exists()
+
+
+def test_render_depth_needs_exactly_one_source(tmp_path, capsys):
+    assert main(["render-depth", "--out", str(tmp_path / "c.ply")]) == 2
+    assert "exactly one" in capsys.readouterr().err

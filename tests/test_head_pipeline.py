@@ -1,0 +1,105 @@
+"""The whole pipeline (paper §III) on rendered frames, measured against the rendered mesh's ground truth."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from knitcap.errors import KnitcapError
+from knitcap.head.cloud_io import cloud_from_points
+from knitcap.head.mannequin import mannequin_head_model, mannequin_mesh
+from knitcap.head.pipeline import fit_head
+from knitcap.head.scene import render_scene
+
+
+@pytest.fixture(scope="module")
+def mannequin():
+    return mannequin_mesh(table=True)
+
+
+def _fit(scene, **kw):
+    f = scene.frame
+    return fit_head(cloud_from_points(f.points, viewpoint=f.viewpoint), **kw)
+
+
+def test_mannequin_fit_matches_the_ground_truth(mannequin):
+    scene = render_scene(mannequin, head_position=(0.06, -0.04, 0.0), yaw_deg=15.0,
+                         head_truth=mannequin_head_model(), seed=4)  # fmt: skip
+    truth = scene.head_truth
+    head = _fit(scene, seed=2)
+    e = head.ellipsoid
+    alpha, beta, gamma = e.angles
+    assert math.degrees(gamma) == pytest.approx(15.0, abs=3.5)  # the study's worst: 2.7 degrees
+    assert abs(math.degrees(beta)) < 0.5  # beta = 0 initially (§III-A); gamma' about a tilted w adds a little
+    assert abs(math.degrees(alpha)) < 10.0
+    assert np.linalg.norm(head.nose_tip - truth.nose_tip) < 0.008
+    assert math.degrees(math.acos(abs(head.symmetry_plane[1] @ truth.symmetry_plane[1]))) < 3.5
+    assert e.a == pytest.approx(0.075, abs=0.005)
+    assert e.b == e.c
+    assert e.b == pytest.approx(0.10, abs=0.015)
+    assert np.linalg.norm(e.center - truth.ellipsoid.center) < 0.02
+    # the fitted ellipsoid against the ground-truth surface: vertices of the upper skull
+    v = np.asarray(mannequin.vertices)
+    upper = v[(v[:, 2] > 0.0) & (np.linalg.norm(v, axis=1) < 0.2)]
+    world = upper @ scene.frame.mesh2world[:3, :3].T + scene.frame.mesh2world[:3, 3]
+    assert np.sqrt(np.mean(e.signed_distance(world) ** 2)) < 0.006
+    hist = head.extra["rmsd_history"]
+    assert len(hist) == 31 and hist[-1] < hist[0]
+    assert head.extra["rmsd_upper_head"] < 0.004
+
+
+@pytest.fixture(scope="module")
+def scan(head_scan_path):
+    from knitcap.studies.head_fit import scan_subject
+
+    return scan_subject(head_scan_path)
+
+
+def test_scan_fit_finds_the_nose_and_the_symmetry_plane(scan):
+    from knitcap.studies.head_fit import run_trial
+
+    trial, _, _ = run_trial(scan, 0, -12.0, (0.05, 0.03), seed=7, generations=30)
+    assert trial.nose_error_mm < 10.0
+    assert trial.plane_angle_deg < 3.0
+    assert abs(trial.gamma_error_deg) < 3.0
+    assert trial.rmsd_mesh_mm < 10.0
+    assert trial.rmsd_visible_mm < 5.0
+
+
+@pytest.mark.parametrize("yaw", [90.0, 180.0])
+def test_head_turned_away_is_refused(mannequin, yaw):
+    scene = render_scene(mannequin, yaw_deg=yaw, seed=1)
+    with pytest.raises(KnitcapError, match="turned away") as err:
+        _fit(scene)
+    assert "\n" not in str(err.value)
+
+
+def test_scan_turned_away_is_refused(scan):
+    scene = render_scene(scan.mesh, yaw_deg=90.0, seed=2)
+    with pytest.raises(KnitcapError, match="turned away"):
+        _fit(scene)
+
+
+def test_no_head_in_the_region_of_interest(mannequin):
+    scene = render_scene(mannequin, seed=1)
+    with pytest.raises(KnitcapError, match="no head in the region of interest"):
+        _fit(scene, roi=(2.0, 3.0, 2.0, 3.0, 2.0, 3.0))
+
+
+def test_the_fit_is_reproducible_from_its_seed(mannequin):
+    scene = render_scene(mannequin, seed=5)
+    a = _fit(scene, seed=9, generations=5)
+    b = _fit(scene, seed=9, generations=5)
+    assert np.array_equal(a.ellipsoid.center, b.ellipsoid.center)
+    assert a.extra["rmsd_history"] == b.extra["rmsd_history"]
+
+
+def test_without_a_viewpoint_the_search_covers_every_direction(mannequin):
+    scene = render_scene(mannequin, head_position=(0.0, 0.05, 0.0), yaw_deg=-12.0, seed=8)
+    f = scene.frame
+    head = fit_head(cloud_from_points(f.points))  # no viewpoint: the origin, and unknown
+    assert math.degrees(head.ellipsoid.angles[2]) == pytest.approx(-12.0, abs=3.0)
+    truth_nose = f.mesh2world[:3, :3] @ np.array([0.0, 0.112, -0.035]) + f.mesh2world[:3, 3]
+    assert np.linalg.norm(head.nose_tip - truth_nose) < 0.01

@@ -1,0 +1,206 @@
+"""Each step of the head pipeline (paper §III) against a brute-force or independent computation."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+
+from knitcap.errors import KnitcapError
+from knitcap.geometry.distance import ellipsoid_signed_distance
+from knitcap.geometry.ellipsoid import Ellipsoid
+from knitcap.head.heuristics import initial_ellipsoid
+from knitcap.head.refine import batched_ellipsoid_distance, candidate_ellipsoids, refine_ellipsoid
+from knitcap.head.segment import connected_regions, find_table_height, segment_head
+from knitcap.head.symmetry import _masked_ncc, range_image, symmetry_measure
+from knitcap.head.tilt import cylinder_mse, fit_tilt, tilt_frame
+
+RNG = np.random.default_rng(1)
+
+
+# ------------------------------------------------------------------ (a) segmentation
+def test_connected_regions_match_a_brute_force_graph():
+    pts = RNG.uniform(0, 0.1, size=(300, 3))
+    labels = connected_regions(pts, voxel=0.01)
+    vox = np.floor((pts - pts.min(axis=0)) / 0.01).astype(int)
+    cheb = np.max(np.abs(vox[:, None, :] - vox[None, :, :]), axis=2)
+    i, j = np.nonzero(cheb <= 1)
+    n, ref = connected_components(coo_matrix((np.ones(len(i)), (i, j)), shape=(300, 300)), directed=False)
+    assert labels.max() + 1 == n
+    for lab in range(n):  # the same partition
+        assert len(set(ref[labels == lab])) == 1
+    sizes = np.bincount(labels)
+    assert np.all(np.diff(sizes) <= 0)  # label 0 is the biggest
+
+
+def test_segment_finds_the_head_above_the_table_and_ignores_clutter():
+    table = np.column_stack([RNG.uniform(-0.5, 0.5, 40000), RNG.uniform(-0.5, 0.5, 40000), np.zeros(40000)])
+    d = RNG.normal(size=(6000, 3))
+    head = d / np.linalg.norm(d, axis=1, keepdims=True) * 0.09 + [0.0, 0.0, 0.35]
+    neck = np.column_stack(
+        [RNG.normal(0, 0.02, 2000), RNG.normal(0, 0.02, 2000), RNG.uniform(0.0, 0.27, 2000)]
+    )
+    clutter = RNG.normal(0, 0.02, size=(500, 3)) + np.array([0.35, 0.3, 0.1])
+    pts = np.vstack([table, head, neck, clutter])
+    assert find_table_height(pts) == pytest.approx(0.0, abs=0.003)
+    seg = segment_head(pts, viewpoint=[0.0, 0.8, 0.8])
+    got = set(seg.head_index.tolist())
+    head_ids = set(range(40000, 46000))
+    assert head_ids <= got
+    assert not got & set(range(48000, 48500))  # no clutter
+    assert all(pts[i, 2] >= 0.44 - 0.28 - 1e-9 for i in got)
+
+
+def test_segment_errors():
+    with pytest.raises(KnitcapError, match="no head in the region of interest"):
+        segment_head(RNG.normal(size=(1000, 3)), roi=(5, 6, 5, 6, 5, 6))
+    with pytest.raises(KnitcapError, match="millimetres"):
+        segment_head(RNG.uniform(0, 100, size=(3000, 3)) + np.array([0, 0, 1000.0]), viewpoint=[0, 0, 1000.0],
+                     max_range=1e6)  # fmt: skip
+
+
+# ------------------------------------------------------------------ (b) symmetry and nose
+def test_range_image_is_a_z_buffer():
+    pts = RNG.uniform(-0.05, 0.05, size=(400, 3))
+    phi = 0.3
+    img = range_image(pts, phi, cell=0.01, half_width=0.06)
+    m = pts.mean(axis=0)
+    d = np.array([math.cos(phi), math.sin(phi), 0])
+    e = np.array([-math.sin(phi), math.cos(phi), 0])
+    brute = {}
+    for k, p in enumerate(pts):
+        col = int(np.floor(((p - m) @ e + 0.06) / 0.01))
+        row = int(np.floor((img.z_top - p[2]) / 0.01))
+        r = (p - m) @ d
+        if (row, col) not in brute or r > brute[(row, col)][0]:
+            brute[(row, col)] = (r, k)
+    assert np.isfinite(img.depth).sum() == len(brute)
+    for (row, col), (r, k) in brute.items():
+        assert img.depth[row, col] == pytest.approx(r)
+        assert img.index[row, col] == k
+
+
+def test_symmetry_measure_brute_force_and_minimum_at_the_axis():
+    cols = np.arange(40)
+    img = np.tile(-0.001 * (cols - 17.5) ** 2, (30, 1)) + RNG.normal(0, 1e-4, (30, 40))
+    img[:5, :8] = np.nan
+    axes = np.arange(20, 52)
+    got = symmetry_measure(img, axes, max_offset=10, clip=0.01, min_overlap=0.0)
+    q = 35  # the axis at column 17.5
+    diffs = []
+    for k in range(1, 11):
+        right = q // 2 + k
+        left = q - right
+        if left < 0 or right >= 40:
+            continue
+        for r in range(30):
+            a, b = img[r, left], img[r, right]
+            if np.isfinite(a) and np.isfinite(b):
+                diffs.append(min(abs(a - b), 0.01) ** 2)
+    assert got[axes == q][0] == pytest.approx(np.mean(diffs) / 0.01**2)
+    assert axes[np.argmin(got)] == q
+
+
+def test_masked_ncc_equals_pearson_on_full_windows():
+    t = RNG.normal(size=(5, 4))
+    w = RNG.normal(size=(3, 5, 4))
+    w[1] = 2.0 * t + 0.3
+    got = _masked_ncc(w, t)
+    for k in range(3):
+        assert got[k] == pytest.approx(np.corrcoef(w[k].ravel(), t.ravel())[0, 1])
+    assert got[1] == pytest.approx(1.0)
+
+
+# ------------------------------------------------------------------ (c) tilt
+def test_cylinder_mse_against_point_line_distances():
+    local = RNG.normal(0, 0.03, size=(50, 3))
+    alpha, shift, radius = 0.2, 0.07, 0.08
+    got = cylinder_mse(local, [alpha], [shift], radius)[0, 0]
+    v_a = np.array([0.0, math.cos(alpha), math.sin(alpha)])
+    axis_dir = np.array([0.0, -math.sin(alpha), math.cos(alpha)])
+    point_on_axis = -shift * v_a
+    dist = np.linalg.norm(np.cross(local - point_on_axis, axis_dir), axis=1)
+    assert got == pytest.approx(np.mean((dist - radius) ** 2))
+
+
+@pytest.mark.parametrize("alpha_deg", [-12.0, 0.0, 7.5])
+def test_fit_tilt_recovers_the_axis_of_a_cylinder(alpha_deg):
+    alpha = math.radians(alpha_deg)
+    rot = tilt_frame([math.cos(0.4), math.sin(0.4), 0.0], alpha)  # u, v, w of a head turned by 0.4 rad
+    u, v, w = rot.T
+    ang = RNG.uniform(-0.8, 0.8, 3000)
+    h = RNG.uniform(-0.06, 0.06, 3000)
+    nose = np.array([0.1, 0.2, 0.3])
+    centre = nose - 0.08 * v
+    pts = centre + 0.08 * (np.sin(ang)[:, None] * u + np.cos(ang)[:, None] * v) + h[:, None] * w
+    pts += RNG.normal(0, 0.0005, pts.shape)
+    res = fit_tilt(pts, nose, u)
+    assert math.degrees(res.alpha) == pytest.approx(alpha_deg, abs=0.51)
+    assert res.shift == pytest.approx(0.08, abs=0.0015)
+
+
+# ------------------------------------------------------------------ (d) heuristics, eq. (1)
+def test_initial_ellipsoid_follows_eq1():
+    rot = tilt_frame([1.0, 0.0, 0.0], 0.0)
+    nose = np.array([0.0, 0.1, -0.03])
+    pts = RNG.uniform([-0.08, -0.1, -0.1], [0.08, 0.1, 0.12], size=(5000, 3))
+    init = initial_ellipsoid(pts, nose, rot, vertical_percentile=90, width_percentile=80)
+    heights = pts[:, 2] - nose[2]
+    d_vert = np.percentile(heights[heights > 0], 90)
+    a = np.percentile(np.abs(pts[:, 0] - nose[0]), 80)
+    e = init.ellipsoid
+    assert e.b == pytest.approx(0.75 * d_vert) and e.c == pytest.approx(0.75 * d_vert)
+    assert e.a == pytest.approx(a)
+    assert np.allclose(e.center, nose - e.b * np.array([0, 1, 0]) + e.c / 3 * np.array([0, 0, 1]))
+
+
+# ------------------------------------------------------------------ (e) refinement
+@settings(max_examples=40, deadline=None)
+@given(
+    st.lists(st.floats(0.02, 0.3), min_size=3, max_size=3),
+    st.integers(0, 2**31 - 1),
+)
+def test_batched_distance_equals_eberly_bisection(axes, seed):
+    rng = np.random.default_rng(seed)
+    pts = rng.normal(0, 0.15, size=(2, 200, 3))
+    pts[:, :20, 0] = 0.0  # on a coordinate plane
+    pts[:, 20:40] *= 0.05  # deep inside
+    e = np.array([axes, axes[::-1]])
+    got = batched_ellipsoid_distance(pts, e)
+    for k in range(2):
+        ref, _ = ellipsoid_signed_distance(pts[k], e[k])
+        assert np.allclose(got[k], ref, atol=1e-10)
+
+
+def test_gamma_prime_turns_about_the_axis_through_the_nose():
+    init = Ellipsoid.from_angles([0.01, 0.02, 0.03], 0.1, 0.0, 0.4, [0.07, 0.1, 0.1])
+    nose = init.to_world([0.0, 0.1, -0.03])
+    centers, rots, axes = candidate_ellipsoids(init, nose, [[0.08, 0.3, 0.0, 0.0]])
+    turned = Ellipsoid.from_rotation(centers[0], rots[0], axes[0])
+    assert np.allclose(turned.to_local(nose), init.to_local(nose))  # the nose keeps its place
+    assert np.allclose(turned.w, init.w)
+    assert math.acos(np.clip(turned.v @ init.v, -1, 1)) == pytest.approx(0.3)
+    assert turned.a == pytest.approx(0.08) and turned.b == pytest.approx(init.b)
+
+
+def test_refinement_recovers_a_known_spheroid():
+    truth = Ellipsoid.from_angles([0.05, -0.02, 0.3], 0.05, 0.0, 0.25, [0.075, 0.1, 0.1])
+    theta = RNG.uniform(0, math.pi / 2, 3000)
+    phi = RNG.uniform(0, 2 * math.pi, 3000)
+    pts = truth.surface_points(theta, phi)  # upper half
+    nose = truth.to_world([0.0, 0.1, -0.03])
+    # the initial guess: a 1 cm too wide, turned 4 degrees about the nose axis, 8 mm off along v and w
+    c0, r0, _ = candidate_ellipsoids(truth, nose, [[0.075, math.radians(4), 0.008, -0.008]])
+    init = Ellipsoid.from_rotation(c0[0], r0[0], [0.085, 0.1, 0.1])
+    res = refine_ellipsoid(init, nose, pts, generations=60, seed=3)
+    assert res.rmsd_history[0] > 0.004
+    assert res.rmsd_history[-1] < 2e-4
+    assert np.all(np.diff(res.rmsd_history) <= 0)
+    assert res.ellipsoid.a == pytest.approx(0.075, abs=5e-4)
+    assert np.allclose(res.ellipsoid.center, truth.center, atol=1e-3)
+    assert res.evaluations == 1 + 60 * 8
