@@ -101,8 +101,8 @@ def test_bad_controls_and_trajectories(world: ClothWorld) -> None:
         world.rollout(np.array([0.5, 0.5, 2.0, 0.5]))
     from knitcap.worlds.cloth.world import default_head
 
-    other = ClothWorld(default_head(1.3))
-    with pytest.raises(KnitcapError, match="does not start where"):
+    other = ClothWorld(default_head(1.5))
+    with pytest.raises(KnitcapError, match="hands hold the cap"):
         world.rollout_trajectory(other.trajectory(constant(BAND)))
 
 

@@ -137,7 +137,7 @@ def record_rollout(
     try:
         if preroll:
             sim.start_state = sim._preroll(observer=rec)
-        traj = sim.trajectory(policy)
+        traj = world.trajectory_for(sim, policy)
         res_outcome = world._run(sim, traj, policy.phi_mean(), factors, observer=rec)
         rec.frame(sim.data)
         write_clip(rec.frames, path, fps)

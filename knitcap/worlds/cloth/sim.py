@@ -32,6 +32,11 @@ FloatArray = NDArray[np.float64]
 Observer = Callable[[str, float, Any, Any], None]
 
 CHECK_EVERY = 10
+#: how far (m) a trajectory may start from the start state's hand positions; the hands first
+#: move there at most APPROACH_SPEED (m/s), taking at least APPROACH_MIN_TIME (s)
+MAX_START_OFFSET = 0.03
+APPROACH_SPEED = 0.1
+APPROACH_MIN_TIME = 0.1
 
 
 @dataclass(frozen=True)
@@ -176,12 +181,12 @@ class ClothSim:
 
         wall0 = time.perf_counter()
         p, m, d = self.params, self.model, self.data
-        if not np.allclose(traj.left.position[0], self.layout.hand_start[0], atol=2e-3) or not np.allclose(
-            traj.right.position[0], self.layout.hand_start[1], atol=2e-3
-        ):
+        start = np.stack([traj.left.position[0], traj.right.position[0]])
+        offset = float(np.max(np.linalg.norm(start - self.layout.hand_start, axis=1)))
+        if offset > MAX_START_OFFSET:
             raise KnitcapError(
-                "the trajectory does not start where this world's hands hold the cap "
-                "(was it made for another head?)"
+                f"the trajectory starts {offset * 100:.1f} cm from where this world's hands hold the cap "
+                f"(at most {MAX_START_OFFSET * 100:.0f} cm; was it made for another head?)"
             )
         self.reset()
         ts = m.opt.timestep
@@ -190,6 +195,22 @@ class ClothSim:
         left = np.stack([np.interp(times, traj.t, traj.left.position[:, i]) for i in range(3)], axis=1)
         right = np.stack([np.interp(times, traj.t, traj.right.position[:, i]) for i in range(3)], axis=1)
         theta = np.interp(times, traj.t, traj.theta)
+        clock = times - traj.t[0]
+        if offset > 1e-9:
+            # The hands first move to the path start (a trajectory planned on a perceived head starts
+            # a few millimetres from the start state's hold), smoothly, at most APPROACH_SPEED.
+            n_a = max(1, round(max(APPROACH_MIN_TIME, offset / APPROACH_SPEED) / ts))
+            u = np.arange(1, n_a + 1) / n_a
+            ease = (u * u * (3.0 - 2.0 * u))[:, None]
+            left = np.vstack(
+                [self.layout.hand_start[0] + ease * (start[0] - self.layout.hand_start[0]), left]
+            )
+            right = np.vstack(
+                [self.layout.hand_start[1] + ease * (start[1] - self.layout.hand_start[1]), right]
+            )
+            theta = np.concatenate([np.full(n_a, traj.theta[0]), theta])
+            clock = np.concatenate([(np.arange(1, n_a + 1) - n_a) * ts, clock])
+            n += n_a
         alpha = min(1.0, ts / p.force_filter)
         filt_l = filt_r = peak = 0.0
         slip: float | None = None
@@ -207,7 +228,7 @@ class ClothSim:
             filt_r += alpha * (fr - filt_r)
             peak = max(peak, filt_l, filt_r)
             if observer is not None and k % 5 == 0:
-                observer("path", times[k] - traj.t[0], m, d)
+                observer("path", clock[k], m, d)
             if max(filt_l, filt_r) > p.slip_force:
                 slip = float(theta[k])
                 break

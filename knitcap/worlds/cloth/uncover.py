@@ -720,7 +720,10 @@ def uncover_eyes(
             if isinstance(traj_or_policy, Policy)
             else Policy(np.asarray(traj_or_policy, float))
         )
-        traj, phi_mean = sim.trajectory(policy), policy.phi_mean()
+        traj = (
+            world_or_sim.trajectory_for(sim, policy) if world_or_sim is not None else sim.trajectory(policy)
+        )
+        phi_mean = policy.phi_mean()
     if world_or_sim is not None:
         outcome = world_or_sim._run(sim, traj, phi_mean, factors)
         slip = bool(outcome.details.get("slip"))

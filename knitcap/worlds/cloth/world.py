@@ -128,13 +128,25 @@ class ClothWorld:
         *,
         shape: str = "auto",
         workers: int = 0,
+        uncover: Any = None,
+        policy_head: HeadModel | None = None,
     ) -> None:
         self.head = default_head() if head is None else head
+        #: the head model whose ellipsoid defines the policy space (eq. 2); by default the physics
+        #: head's own. A robot uses its *perceived* head (knitcap fit-head) while the physics stays
+        #: the true head: give that model here and perception errors count, as on the robot.
+        self.policy_head = self.head if policy_head is None else policy_head
         self.params = ClothParams() if params is None else params
         self.shape_kind = shape
         if not isinstance(workers, int) or workers < 0:
             raise KnitcapError(f"workers must be an integer >= 0, got {workers!r}")
         self.workers = workers
+        if isinstance(uncover, dict):
+            from knitcap.worlds.cloth.uncover import UncoverParams
+
+            uncover = UncoverParams().with_changes(**uncover)
+        #: the eye-uncovering motion of §VIII after every successful rollout (None: none)
+        self.uncover = uncover
         self._check_head(self.head, self.params)
         self.shape = head_shape(self.head, shape, self.params.neck_radius)
         self._sim: Any = None
@@ -145,13 +157,22 @@ class ClothWorld:
         """The world for ``head`` (a HeadModel, the path of a knitcap.head/1 file, or None: the
         default head) and keyword parameters: any :class:`ClothParams` field, ``randomization`` (a
         dict of relative spreads), ``shape`` ("auto", "ellipsoid", "mannequin") and ``workers``
-        (processes for :meth:`rollout_batch`; default: up to 2, one a core)."""
+        (processes for :meth:`rollout_batch`; default: up to 2, one a core) and ``uncover`` (an
+        :class:`~knitcap.worlds.cloth.uncover.UncoverParams` or a dict of its fields: do the
+        eye-uncovering motion of §VIII after each successful rollout and add its measures to the
+        outcome's details)."""
         if isinstance(head, str | os.PathLike):
             from knitcap.head.model import load_head
 
             head = load_head(head)
         shape = params.pop("shape", "auto")
         workers = params.pop("workers", min(2, os.cpu_count() or 1))
+        uncover = params.pop("uncover", None)
+        policy_head = params.pop("policy_head", None)
+        if isinstance(policy_head, str | os.PathLike):
+            from knitcap.head.model import load_head
+
+            policy_head = load_head(policy_head)
         rand = params.pop("randomization", None)
         if rand is not None:
             if isinstance(rand, dict):
@@ -160,13 +181,21 @@ class ClothWorld:
                 except TypeError as exc:
                     raise KnitcapError(f"bad randomization: {exc}") from None
             params["randomization"] = rand
-        return cls(head, ClothParams().with_changes(**params), shape=shape, workers=int(workers))
+        return cls(
+            head,
+            ClothParams().with_changes(**params),
+            shape=shape,
+            workers=int(workers),
+            uncover=uncover,
+            policy_head=policy_head,
+        )
 
     def describe(self) -> dict[str, Any]:
         """What defines this world (stored with a learning session)."""
         return {
             "world": self.name,
             "head": self.head.to_dict(),
+            "policy_head": None if self.policy_head is self.head else self.policy_head.to_dict(),
             "shape": self.shape.to_dict(),
             "params": self.params.to_dict(),
         }
@@ -208,14 +237,28 @@ class ClothWorld:
 
     def trajectory(self, policy: Policy) -> DualArmTrajectory:
         """The trajectory this world executes for ``policy`` (on the nominal head)."""
-        return self.sim.trajectory(policy)
+        return self.trajectory_for(self.sim, policy)
+
+    def trajectory_for(self, sim: Any, policy: Policy) -> DualArmTrajectory:
+        """The trajectory of ``policy`` in ``sim``: on the policy head's ellipsoid when one is given,
+        with the sim's duration, samples and Delta."""
+        if self.policy_head is self.head:
+            return sim.trajectory(policy)
+        p = sim.params
+        return DualArmTrajectory.from_policy(
+            self.policy_head.ellipsoid,
+            policy,
+            duration=p.path_duration,
+            samples=p.trajectory_samples,
+            delta=p.delta,
+        )
 
     def rollout(self, policy: Policy, *, seed: int | None = None) -> Outcome:
         """Execute ``policy`` once; see the module docstring for the outcome."""
         if not isinstance(policy, Policy):
             policy = Policy(np.asarray(policy, float))
         sim, factors = self._sim_for(seed)
-        return self._run(sim, sim.trajectory(policy), policy.phi_mean(), factors)
+        return self._run(sim, self.trajectory_for(sim, policy), policy.phi_mean(), factors)
 
     def rollout_trajectory(self, traj: DualArmTrajectory, seed: int | None = None) -> Outcome:
         """Execute a ready-made trajectory (it must start at this head's back pole)."""
@@ -263,12 +306,25 @@ class ClothWorld:
             and m["folded"] == 0.0
             and m["rim_height_mean"] <= p.perfect_rim_height * c
         )
+        if self.uncover is not None:
+            from knitcap.worlds.cloth.uncover import uncover_from_state
+
+            details.update(uncover_from_state(sim, self.uncover).details())
         return Outcome("perfect" if perfect else "successful", phi_mean, None, details)
 
     # ------------------------------------------------------------------ batches
     def spec(self) -> dict[str, Any]:
         """What a worker process needs to rebuild this world."""
-        return {"head": self.head.to_dict(), "params": self.params.to_dict(), "shape": self.shape_kind}
+        from dataclasses import asdict
+
+        uncover = None if self.uncover is None else asdict(self.uncover)
+        return {
+            "head": self.head.to_dict(),
+            "params": self.params.to_dict(),
+            "shape": self.shape_kind,
+            "uncover": uncover,
+            "policy_head": None if self.policy_head is self.head else self.policy_head.to_dict(),
+        }
 
     def rollout_batch(self, policies: list[Policy], seeds: list[int | None] | None = None) -> list[Outcome]:
         """Roll out a generation: in ``workers`` processes (each builds the model and the start
@@ -316,7 +372,14 @@ def _worker_init(spec: dict[str, Any]) -> None:
     global _WORKER
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     head = HeadModel.from_dict(spec["head"])
-    _WORKER = ClothWorld(head, ClothParams.from_dict(spec["params"]), shape=spec["shape"])
+    policy_head = spec.get("policy_head")
+    _WORKER = ClothWorld(
+        head,
+        ClothParams.from_dict(spec["params"]),
+        shape=spec["shape"],
+        uncover=spec.get("uncover"),
+        policy_head=None if policy_head is None else HeadModel.from_dict(policy_head),
+    )
     _ = _WORKER.sim
 
 

@@ -1,0 +1,55 @@
+"""The cloth world's policy head: the policy space on a perceived ellipsoid, the physics on the true head."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from knitcap.errors import KnitcapError
+from knitcap.geometry.ellipsoid import Ellipsoid
+from knitcap.head.model import HeadModel
+from knitcap.policy.spline import Policy
+from knitcap.policy.trajectory import DualArmTrajectory
+from knitcap.worlds.cloth.world import ClothWorld, default_head
+
+
+def test_trajectory_follows_the_policy_head_and_travels_to_workers():
+    truth = default_head()
+    e = truth.ellipsoid
+    perceived = HeadModel(
+        Ellipsoid.from_angles(
+            e.center + np.array([0.003, -0.002, 0.004]), 0.02, 0.0, 0.03, e.semi_axes * [1.02, 0.98, 0.98]
+        )
+    )
+    world = ClothWorld.create(truth, policy_head=perceived, workers=0)
+    policy = Policy([0.8, 0.75, 0.7, 0.7, 0.75, 0.8])
+    p = world.params
+    expected = DualArmTrajectory.from_policy(
+        perceived.ellipsoid, policy, duration=p.path_duration, samples=p.trajectory_samples, delta=p.delta
+    )
+    got = world.trajectory(policy)
+    np.testing.assert_allclose(got.left.position, expected.left.position)
+    np.testing.assert_allclose(got.right.quaternion_xyzw, expected.right.quaternion_xyzw)
+    # the physics head is still the true one, and both reach the worker spec and the stored description
+    assert world.sim.ellipsoid is truth.ellipsoid or np.allclose(world.sim.ellipsoid.center, e.center)
+    spec = world.spec()
+    assert np.allclose(spec["policy_head"]["center"], perceived.ellipsoid.center)
+    assert world.describe()["policy_head"] is not None
+    plain = ClothWorld.create(truth, workers=0)
+    assert plain.spec()["policy_head"] is None
+
+
+def test_a_perceived_head_a_few_mm_off_still_rolls_out_and_a_far_one_is_refused():
+    truth = default_head()
+    e = truth.ellipsoid
+    near = HeadModel(
+        Ellipsoid.from_rotation(e.center + np.array([0.002, -0.003, 0.002]), e.head2world, e.semi_axes)
+    )
+    world = ClothWorld.create(truth, policy_head=near, workers=0)
+    outcome = world.rollout(Policy(np.full(6, 0.75)))
+    assert outcome.label in ("successful", "perfect")  # inside the band, 3.6 mm off
+    far = HeadModel(
+        Ellipsoid.from_rotation(e.center + np.array([0.0, -0.05, 0.0]), e.head2world, e.semi_axes)
+    )
+    with pytest.raises(KnitcapError, match=r"starts 5\.0 cm from"):
+        ClothWorld.create(truth, policy_head=far, workers=0).rollout(Policy(np.full(6, 0.75)))
