@@ -234,7 +234,9 @@ class _Stages:
             result = session.run(progress=progress)
         wall = time.perf_counter() - t0
         plot_session(store, session.id, self.file("fig10", self.out / "fig10-fig9-session.png"))
-        cmd = f"knitcap learn --world cloth --head head.json --seed {self.seed} --db demo.sqlite"
+        cmd = (
+            f"knitcap demo --seed {self.seed} (stage 3; the store: knitcap sessions show 1 --db demo.sqlite)"
+        )
         self.number("rollouts", "rollouts until the stop rule", result.rollouts, "", cmd, "72")
         self.number("generations", "generations", result.generations, "", cmd, "8")
         self.number("stop_reason", "stop reason", result.stop_reason or "", "", cmd)
@@ -282,7 +284,7 @@ class _Stages:
         tally = {
             label: sum(o.label == label for o in outcomes) for label in ("perfect", "successful", "failed")
         }
-        cmd = "knitcap rollout --world cloth --head head.json --controls ... --seed S (S = 1..10, randomised)"
+        cmd = f"knitcap demo --seed {self.seed} (stage 4)"
         for label, count in tally.items():
             self.number(
                 f"eval_{label}",
@@ -338,7 +340,7 @@ class _Stages:
         if res.frames:
             write_clip(list(res.frames), self.file("uncover_clip", self.out / "eye-uncovering.gif"), 8.0)
             sec.figures.append((self.out / "eye-uncovering.gif", "The eye-uncovering motion"))
-        cmd = "python -m knitcap.worlds.cloth.uncover"
+        cmd = f"knitcap demo --seed {self.seed} (stage 5; a sweep: python -m knitcap.worlds.cloth.uncover)"
         self.number("uncover_start", "the cap before the motion", f"{chosen} ({start.label})", "", cmd)
         self.number("uncover_performed", "eye-uncovering motion performed", res.performed, "", cmd)
         self.number(

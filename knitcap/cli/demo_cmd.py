@@ -12,11 +12,21 @@ from knitcap.cli.app import app
 @app.command("demo")
 def demo_cmd(
     out: Path = typer.Option(Path("out"), "--out", help="Folder for everything the demo writes."),
+    seed: int = typer.Option(1, "--seed", help="Seed of every random choice of the demo."),
+    workers: int = typer.Option(2, "--workers", help="Worker processes for the cloth rollouts."),
+    max_rollouts: int = typer.Option(150, "--max-rollouts", help="Budget of the learning session."),
 ) -> None:
-    """Run the whole pipeline on embedded defaults and write its files into --out."""
+    """Run the paper's whole pipeline on embedded defaults (mannequin, depth camera, head fit, policy
+    space, learning in the cloth world, evaluation, eye uncovering) and write the report into --out."""
+    import os
+
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    from knitcap.errors import KnitcapError
+
+    if seed < 0 or workers < 0 or max_rollouts < 1:
+        raise KnitcapError("--seed and --workers must be >= 0 and --max-rollouts >= 1")
     from knitcap.demo import run_demo
 
-    result = run_demo(out, echo=typer.echo)
-    for name, path in result.files.items():
-        typer.echo(f"  {name}: {path}")
-    typer.echo(f"demo done: everything is in {out}/")
+    result = run_demo(out, seed=seed, workers=workers, max_rollouts=max_rollouts, echo=typer.echo)
+    typer.echo(f"demo done in {result.numbers.get('demo_s', 0):.0f} s; the files are in {out}/")
+    typer.echo(f"report: {result.report}")
