@@ -15,6 +15,9 @@ def write_bytes_atomic(data: bytes, path: str | os.PathLike[str]) -> None:
     p.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", dir=p.parent)
     try:
+        # mkstemp makes the file 0600; results are meant to be read by others (reading the umask
+        # would need os.umask, which changes process-wide state under other threads' feet)
+        os.fchmod(fd, 0o644)
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
             fh.flush()

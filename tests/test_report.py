@@ -33,3 +33,12 @@ def test_report_html_embeds_figures_and_markdown_links_them(tmp_path):
     assert "![the fitted head](fig.png)" in md
     assert "| RMSD | 2.5 | mm | 2.61 | `knitcap fit-head c.ply --out h.json` |" in md
     assert "| 1.235 | – |" in md
+
+
+def test_atomic_writes_get_the_ordinary_file_mode(tmp_path):
+    from knitcap.fileio import write_json_atomic
+
+    path = tmp_path / "x.json"
+    write_json_atomic({"a": 1}, path)
+    assert path.stat().st_mode & 0o777 == 0o644
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".x.json")]  # no temporary left

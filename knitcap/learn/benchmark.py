@@ -1,0 +1,167 @@
+"""Many learning sessions on the toy world: the calibration of docs/toy-world.md and the
+learner comparison of docs/results/learners-toy.md (paper §VII-B, Fig. 8).
+
+    python -m knitcap.learn.benchmark --sessions 1000 --surrogates none preselect replace lq \\
+        --out docs/results/learners-toy
+
+writes ``<out>.csv`` (one row a session) and ``<out>.json`` (one summary a learner). Sessions
+run without a store (nothing to resume), one process, seeds ``seed0 .. seed0 + sessions - 1``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import json
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from knitcap.fileio import write_bytes_atomic, write_json_atomic
+from knitcap.learn.session import LearningSession, SessionConfig
+from knitcap.worlds.toy import ToyGeometry, ToyWorld
+
+
+def run_sessions(
+    world: Any, config: SessionConfig, seeds: range, progress: Any = None
+) -> list[dict[str, Any]]:
+    """One row per session: seed, solved, rollouts (at the stop), generations, best_f."""
+    rows = []
+    for s in seeds:
+        res = LearningSession.create(world, replace(config, seed=int(s))).run()
+        rows.append(
+            {
+                "seed": int(s),
+                "solved": res.solved,
+                "rollouts": res.rollouts,
+                "generations": res.generations,
+                "best_f": res.best_f,
+                "stop_reason": res.stop_reason,
+            }
+        )
+        if progress is not None:
+            progress()
+    return rows
+
+
+def summarize(rows: list[dict[str, Any]], budget: int = 300) -> dict[str, Any]:
+    """Solved fraction within ``budget`` rollouts, median rollouts of the solved sessions (and over
+    all sessions, counting unsolved ones as the budget), and a 95 % Wilson interval."""
+    n = len(rows)
+    solved = [r["rollouts"] for r in rows if r["solved"] and r["rollouts"] <= budget]
+    p = len(solved) / n if n else float("nan")
+    z = 1.959963984540054
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    everyone = sorted([r["rollouts"] if r["solved"] else budget for r in rows])
+    return {
+        "sessions": n,
+        "solved": len(solved),
+        "solved_fraction": p,
+        "solved_fraction_ci95": [float(centre - half), float(centre + half)],
+        "median_rollouts_solved": float(np.median(solved)) if solved else None,
+        "median_rollouts_all": float(np.median(everyone)),
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--sessions", type=int, default=1000)
+    ap.add_argument("--seed0", type=int, default=0)
+    ap.add_argument("--surrogates", nargs="+", default=["none", "preselect", "replace", "lq"])
+    ap.add_argument("--N", type=int, default=6)
+    ap.add_argument("--half-width", type=float, nargs="*", default=None)
+    ap.add_argument("--sigma-delay", type=float, default=None, help="override the geometry's delay (rad)")
+    ap.add_argument("--out", type=Path, required=True)
+    args = ap.parse_args(argv)
+    from tqdm import tqdm
+
+    base = ToyGeometry.load()
+    if args.sigma_delay is not None:
+        base = replace(base, sigma_delay=args.sigma_delay)
+    widths = args.half_width or [base.half_width]
+    summaries = []
+    all_rows = []
+    for h in widths:
+        world = ToyWorld(replace(base, half_width=h))
+        for name in args.surrogates:
+            cfg = SessionConfig(n_controls=args.N, surrogate=name)
+            seeds = range(args.seed0, args.seed0 + args.sessions)
+            t0 = time.perf_counter()
+            with tqdm(total=args.sessions, desc=f"h={h:.3f} {name}", mininterval=5) as bar:
+                rows = run_sessions(world, cfg, seeds, progress=lambda b=bar: b.update())
+            seconds = time.perf_counter() - t0
+            summary = {
+                "half_width": h,
+                "sigma_delay": base.sigma_delay,
+                "surrogate": name,
+                "N": args.N,
+                **summarize(rows),
+                "wall_seconds": seconds,
+            }
+            summaries.append(summary)
+            print(json.dumps(summary), flush=True)
+            all_rows += [{"half_width": h, "surrogate": name, "N": args.N, **r} for r in rows]
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=list(all_rows[0]), lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(all_rows)
+    write_bytes_atomic(buf.getvalue().encode("utf-8"), args.out.with_suffix(".csv"))
+    write_json_atomic(
+        {"schema": "knitcap.learner-comparison/1", "geometry": base.to_dict(), "results": summaries},
+        args.out.with_suffix(".json"),
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
+
+
+def markdown_table(summaries: list[dict[str, Any]]) -> str:
+    """The summaries as a Markdown table (for docs/results)."""
+    lines = [
+        "| h (rad) | σ_delay (rad) | N | surrogate | sessions | solved | solved fraction (95 % CI) "
+        "| median rollouts (solved) | median rollouts (all, unsolved = 300) |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for s in summaries:
+        lo, hi = s["solved_fraction_ci95"]
+        med = "-" if s["median_rollouts_solved"] is None else f"{s['median_rollouts_solved']:g}"
+        lines.append(
+            f"| {s['half_width']:g} | {s.get('sigma_delay', float('nan')):.4f} | {s['N']} | {s['surrogate']} "
+            f"| {s['sessions']} | {s['solved']} "
+            f"| {100 * s['solved_fraction']:.1f} % ({100 * lo:.1f}-{100 * hi:.1f}) "
+            f"| {med} | {s['median_rollouts_all']:g} |"
+        )
+    return "\n".join(lines)
+
+
+def plot_solved_curves(rows: list[dict[str, Any]], out: str | Path, budget: int = 300) -> None:
+    """Fig. 8-style curves: the fraction of sessions solved after a given number of rollouts, one
+    curve a learner (rows as written to the CSV: surrogate, solved, rollouts)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.0), constrained_layout=True)
+    grid = np.arange(0, budget + 1)
+    for name in dict.fromkeys(str(r["surrogate"]) for r in rows):
+        mine = [r for r in rows if str(r["surrogate"]) == name]
+        solved = np.array([int(r["rollouts"]) for r in mine if str(r["solved"]) == "True"])
+        ax.plot(grid, [(solved <= g).sum() / len(mine) for g in grid], label=f"{name} ({len(mine)} sessions)")
+    ax.set_xlabel("real rollouts")
+    ax.set_ylabel("fraction of sessions solved")
+    ax.set_xlim(0, budget)
+    ax.set_ylim(0, 1)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="upper left", fontsize=8)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=120)
+    plt.close(fig)
+    write_bytes_atomic(buf.getvalue(), out)
