@@ -13,6 +13,9 @@ instant loses at most the rollout in flight. Tables:
   the values told, the counts of real and model evaluations.
 * ``rollouts``: one row per real rollout, written as "pending" when the rollout is planned and
   completed with its outcome, f, world details and time stamps when it is reported.
+* ``console_events`` (only in stores the operator's console used; written by
+  :mod:`knitcap.console.journal` on its own connection): every press (run, STOP, label) the
+  moment it is made, so a restart of the console resumes where the operator stood.
 
 An existing file is first opened read-only and checked; a file that is not an SQLite database,
 is damaged, belongs to another application, or has a newer schema raises

@@ -20,11 +20,11 @@ import json
 import sqlite3
 import threading
 from dataclasses import dataclass
-from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
 from knitcap.errors import StoreError
+from knitcap.store import now as utc_now
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS console_events (
@@ -38,11 +38,6 @@ CREATE TABLE IF NOT EXISTS console_events (
 );
 CREATE INDEX IF NOT EXISTS console_events_job ON console_events (session_id, job);
 """
-
-
-def utc_now() -> str:
-    """The current UTC time as ISO 8601 text."""
-    return datetime.now(UTC).isoformat(timespec="milliseconds")
 
 
 @dataclass(frozen=True)
