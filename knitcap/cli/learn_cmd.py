@@ -69,7 +69,9 @@ def learn(
     n: int = typer.Option(6, "--N", help="Number of B-spline control points."),
     sigma0: float = typer.Option(math.pi / 8, "--sigma0", help="Initial CMA-ES step size (rad)."),
     lam: int | None = typer.Option(None, "--lambda", help="Population size (default 4 + 3 ln N)."),
-    surrogate: str = typer.Option("preselect", "--surrogate", help="none | preselect | replace | lq."),
+    surrogate: str = typer.Option(
+        "preselect", "--surrogate", help="none | preselect | replace | lq | failure-structure."
+    ),
     k: int = typer.Option(2, "--k", help="Neighbours of the kNN surrogate."),
     lambda_pre: int = typer.Option(60, "--lambda-pre", help="Candidates drawn for preselection."),
     replace_fraction: float = typer.Option(1 / 3, "--replace-fraction", help="Share of rollouts replaced."),

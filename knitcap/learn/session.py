@@ -42,6 +42,15 @@ import numpy as np
 from numpy.typing import NDArray
 
 from knitcap.errors import KnitcapError, StoreError
+from knitcap.learn.failure_structure import (
+    ATTRIBUTION_DEFAULT,
+    INJECT_DEFAULT,
+    MARGIN_DEFAULT,
+    POOL_DEFAULT,
+    TRUST_DEFAULT,
+    WINDOW_DEFAULT,
+    FailureParams,
+)
 from knitcap.learn.optimizer import SIGMA0, ActiveCMA, default_popsize
 from knitcap.learn.outcome import C_CONTACT, Outcome, objective
 from knitcap.learn.surrogate import (
@@ -78,6 +87,25 @@ class SessionConfig:
     x0: tuple[float, ...] | None = None
     x0_low: float = 1.0
     x0_high: float = 1.5
+    failure_window: float = WINDOW_DEFAULT
+    failure_margin: float = MARGIN_DEFAULT
+    failure_trust: float = TRUST_DEFAULT
+    failure_pool: int = POOL_DEFAULT
+    failure_inject: int = INJECT_DEFAULT
+    failure_attribution: str = ATTRIBUTION_DEFAULT
+
+    def failure_params(self) -> dict[str, Any]:
+        """The failure-structure learner's parameters (g, m, trust distance, pool, injections,
+        attribution; :mod:`knitcap.learn.failure_structure`)."""
+        return {
+            "window": self.failure_window,
+            "margin": self.failure_margin,
+            "trust": self.failure_trust,
+            "pool": self.failure_pool,
+            "inject": self.failure_inject,
+            "attribution": self.failure_attribution,
+            "c_contact": self.c_contact,
+        }
 
     def __post_init__(self) -> None:
         if int(self.n_controls) != self.n_controls or self.n_controls < 4:
@@ -90,6 +118,10 @@ class SessionConfig:
             raise KnitcapError(f"unknown surrogate {self.surrogate!r}; choose one of {', '.join(SURROGATES)}")
         if self.surrogate == "preselect" and self.lambda_pre < self.lam:
             raise KnitcapError(f"lambda_pre ({self.lambda_pre}) must be at least lambda ({self.lam})")
+        if self.surrogate == "failure-structure":
+            FailureParams(**self.failure_params())  # raises KnitcapError on a bad parameter
+            if self.failure_pool < self.lam:
+                raise KnitcapError(f"the pool ({self.failure_pool}) must be at least lambda ({self.lam})")
         if not 0.0 <= self.c_contact <= 1.0:
             raise KnitcapError(f"c_contact must lie in [0, 1], got {self.c_contact}")
         if int(self.seed) != self.seed or self.seed < 0:
@@ -189,6 +221,7 @@ class _Slot:
     cand: Candidate
     f: float | None = None
     label: str | None = None
+    outcome: Outcome | None = None
 
 
 class LearningSession:
@@ -239,7 +272,11 @@ class LearningSession:
         seed_cma = int(np.random.SeedSequence([int(cfg.seed), 1]).generate_state(1)[0])
         opt = ActiveCMA(cfg.initial_mean(), cfg.sigma0, seed=seed_cma, popsize=cfg.popsize)
         surrogate = make_surrogate(
-            cfg.surrogate, k=cfg.k, lambda_pre=cfg.lambda_pre, replace_fraction=cfg.replace_fraction
+            cfg.surrogate,
+            k=cfg.k,
+            lambda_pre=cfg.lambda_pre,
+            replace_fraction=cfg.replace_fraction,
+            failure_params=cfg.failure_params(),
         )
         self._engine = {"optimizer": opt, "surrogate": surrogate}
         if store is not None:
@@ -414,7 +451,7 @@ class LearningSession:
             self.store.record_outcome(
                 rollout_id, outcome=outcome.to_dict(), f=f, started_at=started_at, finished_at=now()
             )
-        slot.f, slot.label = f, outcome.label
+        slot.f, slot.label, slot.outcome = f, outcome.label, outcome
         self._absorb(f, outcome.label, slot.cand.controls)
         self._gen_labels.append(outcome.label)
         self._pump()
@@ -428,6 +465,9 @@ class LearningSession:
             if any(s.f is None for s in self._batch):
                 return
             values = [float(s.f) for s in self._batch]  # type: ignore[arg-type]
+            outcomes = [s.outcome for s in self._batch]
+            if all(o is not None for o in outcomes):
+                self.surrogate.observe_outcomes([s.cand.controls for s in self._batch], outcomes)
             try:
                 xs = self._coro.send(values)
             except StopIteration as stop:
@@ -465,6 +505,9 @@ class LearningSession:
                 slot = _Slot(cand)
                 if stored.status == "done":
                     slot.f, slot.label = float(stored.f), stored.outcome
+                    slot.outcome = Outcome(
+                        stored.outcome, float(stored.phi_mean), stored.theta_fail, dict(stored.details or {})
+                    )
                     self._absorb(slot.f, slot.label, x)
                     self._gen_labels.append(stored.outcome)
                 slots.append(slot)

@@ -38,9 +38,10 @@ from numpy.typing import ArrayLike, NDArray
 
 from knitcap.errors import KnitcapError
 from knitcap.learn.optimizer import ActiveCMA
+from knitcap.learn.outcome import Outcome
 
 FloatArray = NDArray[np.float64]
-SURROGATES = ("none", "preselect", "replace", "lq")
+SURROGATES = ("none", "preselect", "replace", "lq", "failure-structure")
 K_DEFAULT = 2
 LAMBDA_PRE_DEFAULT = 60
 REPLACE_FRACTION_DEFAULT = 1 / 3
@@ -102,6 +103,11 @@ class Surrogate:
 
     def observe(self, x: FloatArray, f: float) -> None:
         """Learn from a real rollout."""
+
+    def observe_outcomes(self, xs: list[FloatArray], outcomes: list[Outcome]) -> None:
+        """The full outcomes (label, theta_fail, phi_mean) of the batch whose f-values are sent
+        next; the session calls this just before each ``send``. The kNN and lq models need only
+        f, so the default does nothing."""
 
     def generation(self, opt: ActiveCMA, max_real: int) -> Batches:
         """One generation (see the module docstring); at most ``max_real`` real rollouts."""
@@ -271,8 +277,10 @@ def make_surrogate(
     k: int = K_DEFAULT,
     lambda_pre: int = LAMBDA_PRE_DEFAULT,
     replace_fraction: float = REPLACE_FRACTION_DEFAULT,
+    failure_params: dict[str, Any] | None = None,
 ) -> Surrogate:
-    """The surrogate strategy called ``name`` (none, preselect, replace, lq)."""
+    """The surrogate strategy called ``name`` (none, preselect, replace, lq, failure-structure;
+    ``failure_params`` go to :class:`~knitcap.learn.failure_structure.FailureStructure`)."""
     if name == "none":
         return NoSurrogate()
     if name == "preselect":
@@ -281,4 +289,8 @@ def make_surrogate(
         return KNNReplace(k, replace_fraction)
     if name == "lq":
         return LQSurrogate()
+    if name == "failure-structure":
+        from knitcap.learn.failure_structure import FailureStructure
+
+        return FailureStructure(**(failure_params or {}))
     raise KnitcapError(f"unknown surrogate {name!r}; choose one of {', '.join(SURROGATES)}")

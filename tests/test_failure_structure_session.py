@@ -1,0 +1,140 @@
+"""Sessions with the failure-structure learner: reproducible from the seed, resumable from the store,
+the injection reaches the rollouts, and the study loop equals LearningSession."""
+
+from __future__ import annotations
+
+import pickle
+from pathlib import Path
+
+import numpy as np
+
+from knitcap.learn.failure_structure import BatchedFailureStep, FailureParams, FailureStructure
+from knitcap.learn.optimizer import ActiveCMA
+from knitcap.learn.outcome import objective
+from knitcap.learn.session import LearningSession, SessionConfig, rollout_seed
+from knitcap.learn.surrogate import KNNPreselect
+from knitcap.policy.spline import Policy
+from knitcap.store import Store
+from knitcap.studies.learners import NoisyWorld, make_world, run_session, summarize
+from knitcap.worlds.toy import ToyWorld
+
+WORLD = ToyWorld()
+
+
+def test_session_is_reproducible_from_its_seed_and_solves() -> None:
+    a = run_session(FailureStructure(), WORLD, 5)
+    b = run_session(FailureStructure(), WORLD, 5)
+    assert a == b
+    assert a.solved and a.rollouts <= 300
+    c = run_session(FailureStructure(), WORLD, 6)
+    assert c.mean != a.mean
+
+
+def test_study_loop_equals_learning_session_for_knn_preselection() -> None:
+    for seed in (2, 3):
+        r = run_session(KNNPreselect(), WORLD, seed)
+        s = LearningSession.create(WORLD, SessionConfig(seed=seed, stop_rule="success-region")).run()
+        assert (r.solved, r.rollouts, r.mean) == (s.solved, s.rollouts, s.mean)
+
+
+def _trace(store: Store, sid: int) -> list[tuple]:
+    return [(r.rollout_index, r.gen, r.seed, tuple(r.controls), r.outcome, r.f) for r in store.rollouts(sid)]
+
+
+def _with_learner(store: Store, cfg: SessionConfig) -> LearningSession:
+    """A stored session whose surrogate is the failure-structure learner (until the session can
+    build it by name: its first generation is run so that every stored snapshot holds it)."""
+    s = LearningSession.create(WORLD, cfg, store, world_name="toy")
+    s._engine["surrogate"] = FailureStructure()
+    s.run(max_generations=1)
+    return s
+
+
+def test_resume_from_the_store_equals_uninterrupted(tmp_path: Path) -> None:
+    cfg = SessionConfig(seed=8, surrogate="none", max_rollouts=60, stop_rule="budget")
+    ref_store = Store(tmp_path / "ref.sqlite")
+    ref = _with_learner(ref_store, cfg)
+    ref.run()
+    reference = _trace(ref_store, ref.id)
+    store = Store(tmp_path / "cut.sqlite")
+    s = _with_learner(store, cfg)
+    sid = s.id
+    rng = np.random.default_rng(1)
+    while not s.finished:
+        for _ in range(int(rng.integers(1, 8))):
+            cands = s.next_candidates()
+            if not cands:
+                break
+            c = cands[int(rng.integers(len(cands)))]
+            s.report(c.rollout_id, WORLD.rollout(c.policy, seed=c.seed))
+        s = LearningSession.resume(store, sid)
+        assert isinstance(s.surrogate, FailureStructure)
+    assert _trace(store, sid) == reference
+    assert s.result().mean == ref.result().mean
+    a = pickle.loads(store.latest_snapshot(sid)[1])["surrogate"]
+    b = pickle.loads(ref_store.latest_snapshot(ref.id)[1])["surrogate"]
+    assert a.model.size == b.model.size and np.array_equal(a.model.envelope, b.model.envelope)
+    store.close()
+    ref_store.close()
+
+
+def test_injected_lowest_safe_path_is_rolled_out_first() -> None:
+    seed = 4
+    sur = FailureStructure()
+    cfg = SessionConfig(seed=seed)
+    opt = ActiveCMA(cfg.initial_mean(), cfg.sigma0, seed=11)
+    planned = 0
+    for gen in range(3):
+        expected = sur.injections(opt.dim)
+        coro = sur.generation(opt, 300)
+        xs = next(coro)
+        assert len(xs) == opt.popsize
+        if gen == 0:
+            assert expected == []
+        else:
+            assert 1 <= len(expected) <= 2
+            for x, e in zip(xs[: len(expected)], expected, strict=True):
+                assert np.allclose(x, e, atol=1e-9)
+        outs = WORLD.rollout_batch(
+            [Policy(x) for x in xs], [rollout_seed(seed, planned + i) for i in range(len(xs))]
+        )
+        planned += len(xs)
+        sur.observe_outcomes(xs, outs)
+        try:
+            coro.send([objective(o) for o in outs])
+        except StopIteration as stop:
+            assert stop.value.told
+        assert opt.sigma <= 0.7 * np.pi / 8 + 1e-12
+
+
+def test_outcomes_and_recovered_outcomes_give_the_same_session() -> None:
+    class NoOutcomes(FailureStructure):
+        def observe_outcomes(self, xs, outcomes):  # the session without the extension
+            pass
+
+    a = run_session(FailureStructure(), WORLD, 9)
+    b = run_session(NoOutcomes(), WORLD, 9)
+    assert (a.solved, a.rollouts) == (b.solved, b.rollouts)
+
+
+def test_batched_step_solves_toy_sessions() -> None:
+    from knitcap.learn.batched import BatchedConfig, run_sessions
+    from knitcap.learn.batched_toy import BatchedToy
+
+    seeds = list(range(6))
+    step = BatchedFailureStep(FailureParams())
+    res = run_sessions(BatchedConfig(surrogate="none"), seeds, BatchedToy(WORLD), step=step)
+    s = summarize(res)
+    assert s["solved_300"] >= 0.5
+    again = run_sessions(BatchedConfig(surrogate="none"), seeds, BatchedToy(WORLD), step=BatchedFailureStep())
+    assert np.array_equal(res, again, equal_nan=True)
+
+
+def test_label_noise_rate_and_shapes() -> None:
+    world = NoisyWorld(WORLD, 0.2)
+    x = np.full(6, 1.3)  # a path above the tube: fails at the end unless the label lies
+    outs = world.rollout_batch([Policy(x)] * 400, list(range(400)))
+    lies = sum(o.details.get("noise", False) for o in outs)
+    assert 50 <= lies <= 110
+    assert all(o.label == "failed" for o in outs)
+    assert make_world("narrow").geometry.half_width == 0.12
