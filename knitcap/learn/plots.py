@@ -57,21 +57,35 @@ def plot_session(store: Any, session_id: int, out: str | Path) -> None:
     ax_r.grid(alpha=0.3)
     ax_r.legend(loc="lower right", fontsize=8)
 
+    # Fig. 9: the first path, a path with too much contact (the earliest failure before the end of
+    # the path, Fig. 9(a)), a path with too little (a failure at the release, theta_fail = pi,
+    # Fig. 9(b)) and the optimised one (Fig. 9(c)); each failing path is another rollout than the first.
     early = rollouts[0]
-    failing = next(
-        (r for r in rollouts if r.outcome == "failed" and (r.details or {}).get("region") == "below"),
-        next((r for r in rollouts if r.outcome == "failed"), None),
+    failed = [r for r in rollouts[1:] if r.outcome == "failed" and r.theta_fail is not None]
+    too_low = min(
+        (r for r in failed if r.theta_fail < np.pi - 1e-9), key=lambda r: r.theta_fail, default=None
     )
-    final = generations[-1].mean
-    paths: list[tuple[Any, str, str]] = [(np.asarray(early.controls), "#e69138", "early (rollout 0)")]
-    if failing is not None:
+    too_high = next((r for r in failed if r.theta_fail >= np.pi - 1e-9), None)
+    paths: list[tuple[Any, str, str]] = [
+        (np.asarray(early.controls), "#e69138", f"first (rollout 0, {early.outcome})")
+    ]
+    if too_low is not None:
         paths.append(
             (
-                np.asarray(failing.controls),
+                np.asarray(too_low.controls),
                 "#c27ba0",
-                f"failing (rollout {failing.rollout_index}, θ_fail {failing.theta_fail:.2f})",
+                f"too low (rollout {too_low.rollout_index}, fails at θ {too_low.theta_fail:.2f})",
             )
         )
+    if too_high is not None:
+        paths.append(
+            (
+                np.asarray(too_high.controls),
+                "#999999",
+                f"too high (rollout {too_high.rollout_index}, fails at the release)",
+            )
+        )
+    final = generations[-1].mean
     label = "final mean" + (" (solved)" if rec.solved else "")
     paths.append((np.asarray(final), "#1155cc", label))
     if rec.world == "toy":
