@@ -6,10 +6,9 @@ that the toy world does not pull in MuJoCo.
 
 from __future__ import annotations
 
-import importlib
 from typing import Any
 
-from knitcap.errors import KnitcapError
+from knitcap.lazy import load_entry
 
 WORLDS: dict[str, str] = {
     "toy": "knitcap.worlds.toy:ToyWorld",
@@ -19,9 +18,4 @@ WORLDS: dict[str, str] = {
 
 def world_class(name: str) -> Any:
     """The class of the world called ``name``."""
-    try:
-        target = WORLDS[name]
-    except KeyError:
-        raise KnitcapError(f"unknown world {name!r}; choose one of {', '.join(WORLDS)}") from None
-    module, _, attr = target.partition(":")
-    return getattr(importlib.import_module(module), attr)
+    return load_entry(WORLDS, name, "world")

@@ -13,10 +13,9 @@ pull in roslibpy, nor the ros driver MuJoCo.
 
 from __future__ import annotations
 
-import importlib
 from typing import Any
 
-from knitcap.errors import KnitcapError
+from knitcap.lazy import load_entry
 
 DRIVERS: dict[str, str] = {
     "sim": "knitcap.worlds.robot.sim:SimDriver",
@@ -27,9 +26,4 @@ DRIVERS: dict[str, str] = {
 
 def driver_class(name: str) -> Any:
     """The class of the driver called ``name``."""
-    try:
-        target = DRIVERS[name]
-    except KeyError:
-        raise KnitcapError(f"unknown robot driver {name!r}; choose one of {', '.join(DRIVERS)}") from None
-    module, _, attr = target.partition(":")
-    return getattr(importlib.import_module(module), attr)
+    return load_entry(DRIVERS, name, "robot driver")
