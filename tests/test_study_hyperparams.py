@@ -19,11 +19,12 @@ def test_panels_are_the_papers():
         "a": ["4", "5", "6", "8", "10"],
         "b": ["0.1", "0.3", "0.5", "0.7", "0.9"],
         "c": ["pi/32", "pi/16", "pi/8", "pi/4", "pi/2"],
-        "d": ["none", "preselect", "replace 1/3", "replace 2/3", "lq"],
+        "d": ["none", "preselect", "replace 1/3", "replace 2/3", "failure-structure", "lq"],
         "e": ["1", "2", "4", "8"],
         "f": ["0", "pi/16", "pi/8", "pi/4", "pi/2"],
     }
-    assert sum(len(p.settings) for p in hp.PANELS.values()) == 29
+    # the paper's 28 settings, lq (our baseline) and the failure-structure learner (issue 9)
+    assert sum(len(p.settings) for p in hp.PANELS.values()) == 30
     d = hp.setting_parameters("c", 4)
     assert (
         d["sigma0"] == math.pi / 2 and d["n_controls"] == 6 and d["surrogate"] == "preselect" and d["k"] == 2
@@ -85,9 +86,10 @@ def test_bad_input_exits_2(tmp_path, capsys, args):
 def test_pycma_engine_and_lq_row(tmp_path):
     """The reference engine runs LearningSession; lq runs on pycma in either engine."""
     res = hp.run_study(["d"], sessions=2, max_rollouts=30, engine="batched", workers=1)
-    assert res.engine_of("d", 4) == "pycma" and res.engine_of("d", 0) == "batched"
+    assert res.engine_of("d", 5) == "pycma" and res.engine_of("d", 0) == "batched"
+    assert res.engine_of("d", 4) == "batched"  # the failure-structure learner runs batched too
     ref = hp.run_study(["d"], sessions=2, max_rollouts=30, engine="pycma", workers=1)
-    np.testing.assert_array_equal(res.rollouts[("d", 4)], ref.rollouts[("d", 4)], strict=True)
+    np.testing.assert_array_equal(res.rollouts[("d", 5)], ref.rollouts[("d", 5)], strict=True)
     assert "| d | lq | pycma |" in hp.markdown_table(res)
 
 
