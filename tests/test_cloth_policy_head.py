@@ -53,3 +53,39 @@ def test_a_perceived_head_a_few_mm_off_still_rolls_out_and_a_far_one_is_refused(
     )
     with pytest.raises(KnitcapError, match=r"starts 5\.0 cm from"):
         ClothWorld.create(truth, policy_head=far, workers=0).rollout(Policy(np.full(6, 0.75)))
+
+
+def test_learn_cli_takes_a_policy_head_and_resumes_with_it(tmp_path):
+    import json
+    import subprocess
+    import sys
+
+    from knitcap.head.model import save_head
+
+    truth = default_head()
+    e = truth.ellipsoid
+    save_head(truth, tmp_path / "true.json")
+    perceived = HeadModel(
+        Ellipsoid.from_rotation(e.center + np.array([0.002, 0.0, -0.002]), e.head2world, e.semi_axes)
+    )
+    save_head(perceived, tmp_path / "perceived.json")
+    db = tmp_path / "s.sqlite"
+
+    def run(*args: str) -> subprocess.CompletedProcess:
+        return subprocess.run(
+            [sys.executable, "-m", "knitcap", *args], capture_output=True, text=True, timeout=600
+        )
+
+    heads = ["--head", str(tmp_path / "true.json"), "--policy-head", str(tmp_path / "perceived.json")]
+    r = run(
+        "learn", "--world", "cloth", *heads, "--seed", "3", "--max-rollouts", "9", "--db", str(db), "--json"
+    )
+    assert r.returncode == 0, r.stderr[-1500:]
+    assert json.loads(r.stdout.strip().splitlines()[-1])["rollouts"] == 9
+    from knitcap.store import Store
+
+    with Store(db, create=False) as store:
+        rec = store.session(1)
+        assert rec.world_params["policy_head"].endswith("perceived.json")
+    r = run("learn", "--world", "toy", "--policy-head", str(tmp_path / "perceived.json"), "--db", str(db))
+    assert r.returncode == 2 and "policy_head" in r.stderr and "Traceback" not in r.stderr

@@ -30,6 +30,7 @@ CONFIG_OPTIONS = (
     "seed",
     "max_rollouts",
     "head",
+    "policy_head",
 )
 
 
@@ -58,7 +59,12 @@ def _build_world(name: str, head: str | None, params: dict[str, Any]) -> Any:
         from knitcap.head.model import load_head
 
         model = load_head(head)
-    return cls.create(head=model, **params)
+    try:
+        return cls.create(head=model, **params)
+    except TypeError as exc:  # a parameter this world does not take
+        raise KnitcapError(
+            f"the {name} world does not take {', '.join(params) or 'these parameters'} ({exc})"
+        ) from None
 
 
 @app.command("learn")
@@ -81,6 +87,12 @@ def learn(
     pace: float = typer.Option(0.0, "--pace", help="Seconds to wait per rollout (rehearsal)."),
     head: Path | None = typer.Option(
         None, "--head", help="Head model (knitcap.head/1 JSON) for worlds using one."
+    ),
+    policy_head: Path | None = typer.Option(
+        None,
+        "--policy-head",
+        help="cloth: a head model for the policy space apart from the physics head --head "
+        "(e.g. the perceived head from fit-head, as on a robot).",
     ),
     resume: str | None = typer.Option(None, "--resume", help="Continue session ID or 'latest'."),
     json_out: bool = typer.Option(False, "--json", help="Print the result as JSON (last line)."),
@@ -113,7 +125,13 @@ def learn(
             world_params: dict[str, Any] = {}
             if head is not None:
                 world_params["head"] = str(head.resolve())
-            w = _build_world(world, world_params.get("head"), {})
+            extra: dict[str, Any] = {}
+            if policy_head is not None:
+                from knitcap.head.model import load_head
+
+                extra["policy_head"] = load_head(policy_head)
+                world_params["policy_head"] = str(policy_head.resolve())
+            w = _build_world(world, world_params.get("head"), extra)
             config = SessionConfig(
                 n_controls=n,
                 sigma0=sigma0,
