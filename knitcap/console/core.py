@@ -384,19 +384,23 @@ class Console:
             raise NotFound(f"no {key.replace(':', ' ', 1)}")
         return job
 
+    def _trajectory_of(self, controls: Any) -> DualArmTrajectory:
+        """The trajectory of control points on the session's head (eqs. 2 to 4)."""
+        head = self.session_head
+        assert head is not None
+        return DualArmTrajectory.from_policy(
+            head.ellipsoid,
+            Policy(controls),
+            duration=self.duration,
+            samples=self.samples,
+            frame_id=head.frame_id,
+        )
+
     def trajectory(self, job: Job) -> DualArmTrajectory:
         """The trajectory of a job on the session's head (eq. 2 to 4)."""
         traj = self._traj_cache.get(job.key)
         if traj is None:
-            head = self.session_head
-            assert head is not None
-            traj = DualArmTrajectory.from_policy(
-                head.ellipsoid,
-                Policy(job.controls),
-                duration=self.duration,
-                samples=self.samples,
-                frame_id=head.frame_id,
-            )
+            traj = self._trajectory_of(job.controls)
             self._traj_cache[job.key] = traj
         return traj
 
@@ -863,15 +867,7 @@ class Console:
                 },
                 folder / "session.json",
             )
-            head = self.session_head
-            assert head is not None
-            traj = DualArmTrajectory.from_policy(
-                head.ellipsoid,
-                Policy(s.mean),
-                duration=self.duration,
-                samples=self.samples,
-                frame_id=head.frame_id,
-            )
+            traj = self._trajectory_of(s.mean)
             save_trajectory(traj, folder / "optimized-trajectory.json")
             save_trajectory(traj, folder / "optimized-trajectory.ros.json", fmt="ros")
         data = self.figure_data()
