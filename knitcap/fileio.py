@@ -135,6 +135,14 @@ class Format:
     binary: bool = False
 
 
+FIGURE_FORMATS: tuple[Format, ...] = (
+    Format("png", (".png",), binary=True),
+    Format("svg", (".svg",)),
+    Format("pdf", (".pdf",), binary=True),
+)
+"""What a ``--plot`` option writes (matplotlib chooses the backend from the suffix)."""
+
+
 def _suffix_of(path: Path, formats: Sequence[Format]) -> tuple[str, Format | None]:
     """(the file's suffix, the format among ``formats`` it names or None): the longest matching
     suffix; between formats sharing one (json and ros as .json), the first listed."""

@@ -27,6 +27,19 @@ def open_store(db: Path, *, create: bool, readonly: bool = False) -> Any:
     return Store(db, create=create, readonly=readonly)
 
 
+def read_head(path: Path, option: str) -> Any:
+    """The head model of ``option``: a regular, readable ``knitcap.head/1`` file (a FIFO or a
+    folder is refused before anything reads it), or a one-line error naming the option and file."""
+    from knitcap.fileio import input_file
+    from knitcap.head.model import load_head
+
+    input_file(path, option=option, what="head file")
+    try:
+        return load_head(path)
+    except KnitcapError as exc:
+        raise KnitcapError(f"{option} {path}: {exc}") from None
+
+
 def status(message: str, *targets: Any) -> None:
     """A status line ("wrote ..."): on stdout, or on stderr when an output goes to stdout."""
     to_stderr = any(getattr(t, "is_stdout", False) for t in targets)

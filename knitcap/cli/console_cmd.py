@@ -17,6 +17,7 @@ from knitcap.checks import check_int, check_positive
 from knitcap.cli.app import app
 from knitcap.errors import KnitcapError
 from knitcap.fileio import output_dir
+from knitcap.policy.timing import DEFAULT_DURATION_S
 
 DRIVERS = ("sim", "ros", "command")
 TOKEN_CHARS = re.compile(r"[A-Za-z0-9._~-]+")
@@ -112,7 +113,9 @@ def console(
     out: Path | None = typer.Option(
         None, "--out", help="Output folder for exports (default: DB name + -console)."
     ),
-    duration: float = typer.Option(10.0, "--duration", help="Duration of a rollout's path (s)."),
+    duration: float = typer.Option(
+        DEFAULT_DURATION_S, "--duration", help="Duration of a rollout's path (s)."
+    ),
     samples: int = typer.Option(100, "--samples", help="Poses per trajectory."),
     speed: float = typer.Option(
         1.0, "--speed", help="sim: clock speed (1 = real time, 10 = ten times faster)."
@@ -175,9 +178,9 @@ def console(
     tok, generated = resolve_token(host, token, no_token)
     out_dir = output_dir(out if out is not None else db.with_name(db.stem + "-console"), inputs={"--db": db})
     if head is not None:
-        from knitcap.head.model import load_head
+        from knitcap.cli.common import read_head
 
-        load_head(head)  # a bad head file (or one in the wrong units) is refused before the store opens
+        read_head(head, "--head")  # refused (bad file, wrong units) before the store opens
 
     from knitcap.console import serve
 
@@ -250,9 +253,9 @@ def _run(
 
     model = None
     if head is not None:
-        from knitcap.head.model import load_head
+        from knitcap.cli.common import read_head
 
-        model = load_head(head)
+        model = read_head(head, "--head")
     drv = build_driver(
         driver,
         head=model,

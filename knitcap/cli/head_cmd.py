@@ -10,6 +10,7 @@ import typer
 
 from knitcap.cli.app import app
 from knitcap.errors import KnitcapError
+from knitcap.fileio import Format
 
 #: Upper bounds of the size options (no typo passes them).
 MAX_GENERATIONS = 1000
@@ -17,6 +18,22 @@ MAX_POPSIZE = 1000
 MAX_POINTS = 1_000_000
 MAX_RENDER_FRAMES = 300
 MAX_COORDINATE = 100.0  # metres, for positions given on the command line
+
+#: What ``render-depth --out`` writes (write_scene): clouds, a depth image, ROS bags.
+SCENE_FORMATS = tuple(
+    Format(name, (suffix,), binary=True)
+    for name, suffix in (
+        ("ply", ".ply"),
+        ("pcd", ".pcd"),
+        ("npy", ".npy"),
+        ("npz", ".npz"),
+        ("xyz", ".xyz"),
+        ("png", ".png"),
+        ("bag", ".bag"),
+        ("db3", ".db3"),
+        ("mcap", ".mcap"),
+    )
+)
 
 
 def _warn(message: str) -> None:
@@ -64,6 +81,7 @@ def render_depth_cmd(
     """Render depth frames of a head with a virtual sensor (paper §VII-A set-up); writes the frame
     and its ground truth in OUT.truth.json (and OUT.camera2world.json for camera-frame outputs)."""
     from knitcap.checks import check_float, check_int, check_positive, check_seed
+    from knitcap.fileio import output_target
     from knitcap.head.camera import default_camera_pose
     from knitcap.head.scene import check_head_size, load_mesh, prepare_mesh, render_scene, write_scene
     from knitcap.head.sensors import get_sensor
@@ -77,6 +95,7 @@ def render_depth_cmd(
     distance = check_float("--distance", distance, 0.0, 10.0, low_open=True)
     elevation = check_float("--elevation", elevation, -89.0, 89.0)
     get_sensor(sensor)
+    output_target(out, formats=SCENE_FORMATS, inputs={"MESH": mesh}, stdout=False)
     pos = _vector(head_position, "--head-position")
     if frames > 1 and out.suffix.lower() not in (".bag", ".db3", ".mcap"):
         raise KnitcapError(
@@ -186,9 +205,11 @@ def fit_head_cmd(
     import numpy as np
 
     from knitcap.checks import check_choice, check_int, check_seed
+    from knitcap.cli.common import status
+    from knitcap.fileio import FIGURE_FORMATS, check_distinct, output_target
     from knitcap.head.cloud_io import load_cloud
     from knitcap.head.frames import check_frame_id, load_extrinsics
-    from knitcap.head.model import save_head
+    from knitcap.head.model import head_json
     from knitcap.head.pipeline import fit_head
     from knitcap.head.prior import back_options
     from knitcap.head.rosbag import parse_frames
@@ -201,6 +222,16 @@ def fit_head_cmd(
     units = check_choice("--units", units, ("m", "mm"))
     if frame_id is not None:
         check_frame_id(frame_id, "--frame-id")
+    inputs = {"CLOUDS": clouds, "--camera-info": camera_info, "--extrinsics": extrinsics}
+    target = output_target(out, formats=(Format("json", (".json",)),), inputs=inputs, stdout=False)
+    figure = history_target = None
+    if plot is not None:
+        figure = output_target(plot, formats=FIGURE_FORMATS, inputs=inputs, option="--plot", stdout=False)
+    if history is not None:
+        history_target = output_target(
+            history, formats=(Format("csv", (".csv",)),), inputs=inputs, option="--history", stdout=False
+        )
+    check_distinct(target, figure, history_target)
     selection = parse_frames(frame, frames) if (frame is not None or frames is not None) else None
     vp = None
     if viewpoint is not None:  # in the cloud file's units (metres or millimetres)
@@ -231,12 +262,12 @@ def fit_head_cmd(
         face_toward=toward,
         **back_options(back),
     )
-    save_head(head, out)
     e = head.ellipsoid
     alpha, beta, gamma = (float(np.degrees(x)) for x in e.angles)
     fit = head.extra["fit"]
     face = head.extra["face"]
-    print(f"wrote {out} (frame {head.frame_id}; {pc.n_frames} frame(s) from {pc.source})")
+    target.write_text(head_json(head))
+    print(f"wrote {target.display} (frame {head.frame_id}; {pc.n_frames} frame(s) from {pc.source})")
     print(f"  centre      {e.center[0]:.4f} {e.center[1]:.4f} {e.center[2]:.4f} m")
     print(f"  semi-axes   a {e.a * 1000:.1f}  b {e.b * 1000:.1f}  c {e.c * 1000:.1f} mm")
     print(f"  angles      alpha {alpha:.1f}  beta {beta:.1f}  gamma {gamma:.1f} deg")
@@ -250,14 +281,13 @@ def fit_head_cmd(
         f"over {fit['n_upper_head_points']} points "
         f"({fit['n_head_points']} head points; {fit['timings_s']['total']:.2f} s)"
     )
-    if history is not None:
-        from knitcap.fileio import write_bytes_atomic
-
+    if history_target is not None:
         rows = ["generation,rmsd_m"] + [f"{i},{v:.9g}" for i, v in enumerate(head.extra["rmsd_history"])]
-        write_bytes_atomic(("\n".join(rows) + "\n").encode(), history)
-        print(f"wrote {history}")
-    if plot is not None:
+        history_target.write_text("\n".join(rows) + "\n")
+        status(f"wrote {history_target.display}")
+    if figure is not None:
         from knitcap.head.plot import plot_head_fit
 
-        plot_head_fit(head, pc.points @ pc.cloud2fit, plot)
-        print(f"wrote {plot}")
+        with figure.writing() as tmp:
+            plot_head_fit(head, pc.points @ pc.cloud2fit, tmp)
+        status(f"wrote {figure.display}")

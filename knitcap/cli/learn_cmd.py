@@ -14,9 +14,8 @@ from typing import Any
 import typer
 
 from knitcap.cli.app import app
-from knitcap.cli.common import console, open_store
+from knitcap.cli.common import console, open_store, read_head
 from knitcap.errors import Interrupted, KnitcapError
-from knitcap.fileio import input_file
 
 WORLD_OPTIONS = ("world", "head", "policy_head", "world_param")
 """Options that define the world; with --resume they come from the store."""
@@ -131,12 +130,10 @@ def learn(
         config = SessionConfig.from_flat({"seed": 0, **given}, flags=True)
         name = world or DEFAULT_WORLD
         world_params: dict[str, Any] = _parse_world_params(world_param or [])
-        if head is not None:
-            world_params["head"] = str(input_file(head, option="--head", what="head file").resolve())
-        if policy_head is not None:
-            world_params["policy_head"] = str(
-                input_file(policy_head, option="--policy-head", what="head file").resolve()
-            )
+        for option, key, path in (("--head", "head", head), ("--policy-head", "policy_head", policy_head)):
+            if path is not None:
+                read_head(path, option)  # readable, a knitcap head, in range: checked and named here
+                world_params[key] = str(path.resolve())
         w = _build_world(name, world_params)
         if "seed" not in given:
             config = dataclasses.replace(config, seed=seeds.resolve(None))

@@ -10,6 +10,7 @@ import typer
 
 from knitcap.cli.app import app
 from knitcap.cli.options import parse_floats
+from knitcap.policy.timing import DEFAULT_DURATION_S
 
 #: Upper bounds of the size options (no typo passes them).
 MAX_SAMPLES = 100_000
@@ -33,7 +34,7 @@ def trajectory_cmd(
     out: Path = typer.Option(..., "--out", help="Output trajectory file."),
     delta: float = typer.Option(0.01, "--delta", help="Fingertip distance from the ellipsoid, m."),
     samples: int = typer.Option(100, "--samples", help="Number of poses along the path."),
-    duration: float = typer.Option(10.0, "--duration", help="Duration of the path, s."),
+    duration: float = typer.Option(DEFAULT_DURATION_S, "--duration", help="Duration of the path, s."),
     fmt: TrajectoryFormat | None = typer.Option(
         None, "--format", help="json | csv | npz | ros (default: from --out's suffix)."
     ),
@@ -47,10 +48,11 @@ def trajectory_cmd(
 ) -> None:
     """Build the timed poses of both hands from a head model and a policy (paper §IV)."""
     from knitcap.checks import check_float, check_int
+    from knitcap.cli.common import read_head, status
     from knitcap.errors import KnitcapError
-    from knitcap.head.model import load_head
+    from knitcap.fileio import FIGURE_FORMATS, check_distinct, output_target
     from knitcap.policy.constraints import Constraints
-    from knitcap.policy.export import save_trajectory
+    from knitcap.policy.export import TRAJECTORY_FORMATS, trajectory_bytes
     from knitcap.policy.spline import Policy
     from knitcap.policy.trajectory import DualArmTrajectory
 
@@ -62,7 +64,15 @@ def trajectory_cmd(
     values = parse_floats(controls, "--controls")
     if len(values) > MAX_CONTROLS:
         raise KnitcapError(f"--controls must have at most {MAX_CONTROLS} control points, got {len(values)}")
-    model = load_head(head)
+    inputs = {"--head": head}
+    target = output_target(out, formats=TRAJECTORY_FORMATS, fmt=fmt.value if fmt else None, inputs=inputs)
+    figure = (
+        output_target(plot, formats=FIGURE_FORMATS, inputs=inputs, option="--plot", stdout=False)
+        if plot is not None
+        else None
+    )
+    check_distinct(target, figure)
+    model = read_head(head, "--head")
     policy = Policy(values)
     start = time.perf_counter()
     traj = DualArmTrajectory.from_policy(
@@ -75,13 +85,16 @@ def trajectory_cmd(
         frame_id=model.frame_id,
     )
     elapsed = time.perf_counter() - start
-    save_trajectory(traj, out, fmt.value if fmt else None, ros_version=ros_version)
-    if plot:
+    data = trajectory_bytes(traj, target.format, ros_version=ros_version)
+    if figure is not None:  # the figure first: a failure leaves no trajectory behind either
         from knitcap.policy.plot import plot_trajectory
 
-        plot_trajectory(traj, model.ellipsoid, plot)
-    typer.echo(
-        f"wrote {out} ({samples} poses over {duration:g} s, frame {model.frame_id}, min hand distance "
-        f"{traj.hand_distance().min():.3f} m, built in {elapsed * 1e3:.1f} ms)"
-        + (f"; plot {plot}" if plot else "")
+        with figure.writing() as tmp:
+            plot_trajectory(traj, model.ellipsoid, tmp)
+    target.write_bytes(data)
+    status(
+        f"wrote {target.display} ({samples} poses over {duration:g} s, frame {model.frame_id}, min hand "
+        f"distance {traj.hand_distance().min():.3f} m, built in {elapsed * 1e3:.1f} ms)"
+        + (f"; plot {figure.display}" if figure is not None else ""),
+        target,
     )

@@ -17,26 +17,15 @@ from typing import Any
 import typer
 
 from knitcap.cli.app import app
+from knitcap.cli.common import read_head
 from knitcap.cli.options import parse_floats
 from knitcap.errors import KnitcapError
 from knitcap.worlds.base import DEFAULT_WORLD, WORLDS
 
-#: the path duration of a rollout (s), the cloth world's ``path_duration`` (its outcome map is
-#: calibrated there); the trajectory and console commands should default to the same
+#: the path duration of a cloth rollout (s): the cloth world's ``path_duration`` (its outcome map is
+#: calibrated there; a robot's paths default to the slower knitcap.policy.timing.DEFAULT_DURATION_S,
+#: which says why the two differ); a test checks that it equals ClothParams().path_duration
 DEFAULT_DURATION = 2.5
-
-
-def _head(path: Path, option: str) -> Any:
-    """The head model of ``option`` (a regular, readable knitcap.head/1 file), or a one-line error
-    that names the option and the file."""
-    from knitcap.fileio import input_file
-    from knitcap.head.model import load_head
-
-    input_file(path, option=option, what="head file")
-    try:
-        return load_head(path)
-    except KnitcapError as exc:
-        raise KnitcapError(f"{option} {path}: {exc}") from None
 
 
 def _check_clip(path: Path) -> int:
@@ -118,7 +107,7 @@ def rollout_cmd(
     build = dict(params)
     for option, key, path in (("--head", "head", head), ("--policy-head", "policy_head", policy_head)):
         if path is not None:
-            build[key] = _head(path, option)
+            build[key] = read_head(path, option)
     if video is not None:
         from knitcap.fileio import Format, output_target
         from knitcap.worlds.cloth.render import check_video_path  # also makes MuJoCo default to EGL
@@ -133,8 +122,8 @@ def rollout_cmd(
         check_video_path(video)
     from knitcap.seeds import resolve
 
+    w = make_world(world, **build)  # its parameters checked, its libraries found
     seed = resolve(seed)  # the given seed, or a drawn one (printed), after every other check
-    w = make_world(world, **build)
     frames = None
     try:
         if video is not None:

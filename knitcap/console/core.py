@@ -41,6 +41,7 @@ from knitcap.head.model import HeadModel
 from knitcap.head.standard import standard_head
 from knitcap.outcome import Outcome, objective
 from knitcap.policy.spline import Policy
+from knitcap.policy.timing import DEFAULT_DURATION_S
 from knitcap.policy.trajectory import DualArmTrajectory
 from knitcap.store import Store
 from knitcap.worlds.robot.driver import RobotDriver
@@ -62,7 +63,7 @@ class Console:
         *,
         head: HeadModel | None = None,
         out: str | Path = "out/console",
-        duration: float = 10.0,
+        duration: float = DEFAULT_DURATION_S,
         samples: int = 100,
         require_head: bool = False,
         resume: bool = True,

@@ -164,6 +164,11 @@ def load_head(path: str | os.PathLike[str]) -> HeadModel:
     return HeadModel.from_dict(data, source=str(p))
 
 
+def head_json(head: HeadModel) -> str:
+    """The text of a ``knitcap.head/1`` file (indented JSON; a NaN anywhere is refused)."""
+    return json.dumps(head.to_dict(), indent=2, allow_nan=False) + "\n"
+
+
 def save_head(head: HeadModel, path: str | os.PathLike[str]) -> None:
     """Write a head file atomically (a crash never leaves half a file)."""
     write_json_atomic(head.to_dict(), path)

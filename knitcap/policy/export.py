@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from knitcap.errors import KnitcapError
-from knitcap.fileio import write_bytes_atomic, write_json_atomic
+from knitcap.fileio import Format, write_bytes_atomic
 from knitcap.policy.trajectory import SIDES, TRAJECTORY_SCHEMA, DualArmTrajectory, HandPath
 
 FORMATS = ("json", "csv", "npz", "ros")
@@ -307,28 +307,46 @@ def trajectory_from_ros(data: Any, source: str = "ros trajectory") -> DualArmTra
 
 
 # --------------------------------------------------------------------------- files
+TRAJECTORY_FORMATS: tuple[Format, ...] = (
+    Format("json", (".json",)),
+    Format("csv", (".csv",)),
+    Format("npz", (".npz",), binary=True),
+    Format("ros", (".ros.json", ".json")),  # a .json name is json unless --format ros says otherwise
+)
+"""The formats :func:`trajectory_bytes` writes, for :func:`knitcap.fileio.output_target`."""
+
+
 def format_from_path(path: str | os.PathLike[str]) -> str:
+    """The format a file name asks for: ``.ros.json`` is ros, ``.json``/``.csv``/``.npz`` their own."""
+    name = Path(path).name.lower()
+    if name.endswith(".ros.json"):
+        return "ros"
     suffix = Path(path).suffix.lower().lstrip(".")
     if suffix in ("json", "csv", "npz"):
         return suffix
     raise KnitcapError(f"cannot tell the trajectory format of {path}; give --format json|csv|npz|ros")
 
 
+def trajectory_bytes(traj: DualArmTrajectory, fmt: str, ros_version: int = 2) -> bytes:
+    """The file content of ``traj`` in ``fmt`` (one of :data:`FORMATS`)."""
+    if fmt == "json":
+        data: Any = trajectory_to_dict(traj)
+    elif fmt == "ros":
+        data = trajectory_to_ros(traj, ros_version)
+    elif fmt == "csv":
+        return trajectory_to_csv(traj).encode("utf-8")
+    elif fmt == "npz":
+        return trajectory_to_npz_bytes(traj)
+    else:
+        raise KnitcapError(f"unknown trajectory format {fmt!r}; choose one of {', '.join(FORMATS)}")
+    return (json.dumps(data, indent=2, allow_nan=False) + "\n").encode("utf-8")
+
+
 def save_trajectory(
     traj: DualArmTrajectory, path: str | os.PathLike[str], fmt: str | None = None, ros_version: int = 2
 ) -> None:
-    """Write ``traj`` to ``path`` atomically in ``fmt`` (default: from the file's suffix)."""
-    fmt = fmt or format_from_path(path)
-    if fmt == "json":
-        write_json_atomic(trajectory_to_dict(traj), path)
-    elif fmt == "ros":
-        write_json_atomic(trajectory_to_ros(traj, ros_version), path)
-    elif fmt == "csv":
-        write_bytes_atomic(trajectory_to_csv(traj).encode("utf-8"), path)
-    elif fmt == "npz":
-        write_bytes_atomic(trajectory_to_npz_bytes(traj), path)
-    else:
-        raise KnitcapError(f"unknown trajectory format {fmt!r}; choose one of {', '.join(FORMATS)}")
+    """Write ``traj`` to ``path`` atomically in ``fmt`` (default: from the file's name)."""
+    write_bytes_atomic(trajectory_bytes(traj, fmt or format_from_path(path), ros_version), path)
 
 
 def load_trajectory(path: str | os.PathLike[str]) -> DualArmTrajectory:

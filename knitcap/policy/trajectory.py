@@ -27,6 +27,7 @@ from knitcap.policy.constraints import Constraints, apply_orientation_limits, se
 from knitcap.policy.coordinates import DELTA_DEFAULT, LEFT, RIGHT, position_local
 from knitcap.policy.frames import tangent_frames_local
 from knitcap.policy.spline import Policy
+from knitcap.policy.timing import DEFAULT_DURATION_S
 
 FloatArray = NDArray[np.float64]
 TRAJECTORY_SCHEMA = "knitcap.trajectory/1"
@@ -121,7 +122,7 @@ class DualArmTrajectory:
         cls,
         ellipsoid: Ellipsoid,
         policy: Policy,
-        duration: float = 10.0,
+        duration: float = DEFAULT_DURATION_S,
         samples: int = 100,
         delta: float = DELTA_DEFAULT,
         constraints: Constraints | None = None,

@@ -158,7 +158,10 @@ class ClothWorld:
         **params: Any,
     ) -> ClothWorld:
         """The world with these parameters (module docstring, *Parameters*); ``workers`` defaults
-        to up to 2, one a core."""
+        to up to 2, one a core. MuJoCo is imported here, so that a missing ``knitcap[cloth]`` extra
+        is reported when the world is made, not at its first rollout."""
+        import mujoco  # noqa: F401
+
         if "randomization" in params:
             raise KnitcapError(
                 "the cloth world's 'randomization' is now 'variability' (ranges with their sources, on "
