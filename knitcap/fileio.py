@@ -26,6 +26,7 @@ files (``/dev/null``, a FIFO) are written in place.
 from __future__ import annotations
 
 import contextlib
+import io
 import json
 import os
 import stat
@@ -116,6 +117,19 @@ def write_bytes_atomic(data: bytes, path: StrPath) -> None:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def write_figure(fig: Any, path: StrPath, *, dpi: int = 110) -> Path:
+    """Save a matplotlib figure atomically in the format its suffix names (PNG without one) and close
+    it; returns the path. A crash never leaves half an image."""
+    import matplotlib.pyplot as plt
+
+    p = Path(path)
+    buf = io.BytesIO()
+    fig.savefig(buf, format=p.suffix.lstrip(".").lower() or "png", dpi=dpi)
+    plt.close(fig)
+    write_bytes_atomic(buf.getvalue(), p)
+    return p
 
 
 def write_json_atomic(data: Any, path: StrPath) -> None:

@@ -22,6 +22,16 @@ WORKERS_HELP = "Local worker processes (default: one a core)."
 SCHEDULER_HELP = "Run on a Dask cluster at tcp://HOST:PORT instead (dask scheduler / dask worker)."
 DETERMINISTIC_HELP = "The nominal world: no variability (placement, friction, cap, perception) per rollout."
 
+# The options several studies share (one OptionInfo each: typer reads, never changes, a default).
+WORKERS = typer.Option(None, "--workers", help=WORKERS_HELP)
+SCHEDULER = typer.Option(None, "--scheduler", help=SCHEDULER_HELP)
+DETERMINISTIC = typer.Option(False, "--deterministic", help=DETERMINISTIC_HELP)
+PARAM = typer.Option(None, "--param", help="KEY=VALUE cloth-world parameter (repeatable).")
+POLICIES = typer.Option(None, "--policies", help="sessions.csv of a cloth-learners study.")
+CONTROLS = typer.Option(None, "--controls", help="A policy's control points (repeatable).")
+COUNT = typer.Option(5, "--count", help="Policies taken from --policies (paper sessions that stopped).")
+MIN_SUCCESS = typer.Option(0.5, "--min-success", help="Only --policies with this final success rate.")
+
 
 def _params(items: list[str] | None, name: str = "--param") -> dict[str, Any]:
     """KEY=VALUE pairs (VALUE as JSON, else text) to a dict of world parameters."""
@@ -84,10 +94,10 @@ def outcome_map_cmd(
     compare: str | None = typer.Option(
         None, "--compare", help="A,B: check that B reproduces A (band edges, overlapping intervals)."
     ),
-    deterministic: bool = typer.Option(False, "--deterministic", help=DETERMINISTIC_HELP),
+    deterministic: bool = DETERMINISTIC,
     seed: int = typer.Option(0, "--seed", help="Study seed (trial i has the same conditions at every phi)."),
-    workers: int | None = typer.Option(None, "--workers", help=WORKERS_HELP),
-    scheduler: str | None = typer.Option(None, "--scheduler", help=SCHEDULER_HELP),
+    workers: int | None = WORKERS,
+    scheduler: str | None = SCHEDULER,
 ) -> None:
     """The probability of success against constant phi, under the robot's variability."""
     from knitcap.checks import check_int
@@ -149,13 +159,11 @@ def learners_cmd(
         72, "--max-rollouts", help="Budget of rollouts per session (the paper's robot: 72)."
     ),
     trials: int = typer.Option(20, "--trials", help="Randomised rollouts of each final policy."),
-    param: list[str] | None = typer.Option(
-        None, "--param", help="KEY=VALUE cloth-world parameter (repeatable)."
-    ),
-    deterministic: bool = typer.Option(False, "--deterministic", help=DETERMINISTIC_HELP),
+    param: list[str] | None = PARAM,
+    deterministic: bool = DETERMINISTIC,
     seed: int = typer.Option(0, "--seed", help="Study seed (session i has the same seed for every learner)."),
-    workers: int | None = typer.Option(None, "--workers", help=WORKERS_HELP),
-    scheduler: str | None = typer.Option(None, "--scheduler", help=SCHEDULER_HELP),
+    workers: int | None = WORKERS,
+    scheduler: str | None = SCHEDULER,
 ) -> None:
     """The paper's learner, plain Active-CMA-ES and the failure-structure learner in the cloth world:
     rollouts to the robot's stop rule and the final policy's success rate, paired by seed."""
@@ -215,18 +223,16 @@ def evaluate_cmd(
     trials: int = typer.Option(
         60, "--trials", help="Seeded randomised rollouts (the first 10 are the paper's)."
     ),
-    param: list[str] | None = typer.Option(
-        None, "--param", help="KEY=VALUE cloth-world parameter (repeatable)."
-    ),
+    param: list[str] | None = PARAM,
     uncover: str | None = typer.Option(
         None, "--uncover", help="JSON UncoverParams fields: over-pull and uncover the eyes in every trial."
     ),
     overpull: float = typer.Option(0.05, "--overpull", help="With --uncover: m past the front pole."),
-    deterministic: bool = typer.Option(False, "--deterministic", help=DETERMINISTIC_HELP),
+    deterministic: bool = DETERMINISTIC,
     seed: int = typer.Option(0, "--seed", help="Study seed (trial j's rollout seed is drawn from it)."),
     out: Path | None = typer.Option(None, "--out", help="Directory for trials.csv and summary.json."),
-    workers: int | None = typer.Option(None, "--workers", help=WORKERS_HELP),
-    scheduler: str | None = typer.Option(None, "--scheduler", help=SCHEDULER_HELP),
+    workers: int | None = WORKERS,
+    scheduler: str | None = SCHEDULER,
 ) -> None:
     """A policy over seeded randomised trials: success and perfect rates with Wilson intervals."""
     from knitcap.checks import check_float, check_int
@@ -277,16 +283,10 @@ def uncover_cmd(
     out: Path = typer.Option(
         ..., "--out", help="Directory for search.csv, evaluation.csv, summary.json, the table."
     ),
-    policies: Path | None = typer.Option(None, "--policies", help="sessions.csv of a cloth-learners study."),
-    controls: list[str] | None = typer.Option(
-        None, "--controls", help="A policy's control points (repeatable)."
-    ),
-    count: int = typer.Option(
-        5, "--count", help="Policies taken from --policies (paper sessions that stopped)."
-    ),
-    min_success: float = typer.Option(
-        0.5, "--min-success", help="Only --policies with this final success rate."
-    ),
+    policies: Path | None = POLICIES,
+    controls: list[str] | None = CONTROLS,
+    count: int = COUNT,
+    min_success: float = MIN_SUCCESS,
     angles: str = typer.Option("0,20,40", "--angles", help="Pull angles above the horizontal, degrees."),
     lengths: str = typer.Option("0.04,0.06,0.08", "--lengths", help="Pull lengths, m."),
     speeds: str = typer.Option("0.05,0.1,0.2", "--speeds", help="Pull speeds, m/s."),
@@ -300,13 +300,11 @@ def uncover_cmd(
         200, "--attempts", help="At most this many candidate trials a phase (a policy in the evaluation)."
     ),
     overpull: float = typer.Option(0.05, "--overpull", help="m the cap is pulled past the front pole."),
-    param: list[str] | None = typer.Option(
-        None, "--param", help="KEY=VALUE cloth-world parameter (repeatable)."
-    ),
-    deterministic: bool = typer.Option(False, "--deterministic", help=DETERMINISTIC_HELP),
+    param: list[str] | None = PARAM,
+    deterministic: bool = DETERMINISTIC,
     seed: int = typer.Option(0, "--seed", help="Study seed."),
-    workers: int | None = typer.Option(None, "--workers", help=WORKERS_HELP),
-    scheduler: str | None = typer.Option(None, "--scheduler", help=SCHEDULER_HELP),
+    workers: int | None = WORKERS,
+    scheduler: str | None = SCHEDULER,
 ) -> None:
     """§VIII: choose the eye-uncovering pull by a search, then its success rate after learned policies."""
     import math
@@ -352,24 +350,16 @@ def uncover_cmd(
 @study_app.command("cloth-transfer")
 def transfer_cmd(
     out: Path = typer.Option(..., "--out", help="Directory for trials.csv, summary.json and the table."),
-    policies: Path | None = typer.Option(None, "--policies", help="sessions.csv of a cloth-learners study."),
-    controls: list[str] | None = typer.Option(
-        None, "--controls", help="A policy's control points (repeatable)."
-    ),
-    count: int = typer.Option(
-        5, "--count", help="Policies taken from --policies (paper sessions that stopped)."
-    ),
-    min_success: float = typer.Option(
-        0.5, "--min-success", help="Only --policies with this final success rate."
-    ),
+    policies: Path | None = POLICIES,
+    controls: list[str] | None = CONTROLS,
+    count: int = COUNT,
+    min_success: float = MIN_SUCCESS,
     trials: int = typer.Option(20, "--trials", help="Seeded randomised trials of each policy on each head."),
-    param: list[str] | None = typer.Option(
-        None, "--param", help="KEY=VALUE cloth-world parameter (repeatable)."
-    ),
-    deterministic: bool = typer.Option(False, "--deterministic", help=DETERMINISTIC_HELP),
+    param: list[str] | None = PARAM,
+    deterministic: bool = DETERMINISTIC,
     seed: int = typer.Option(0, "--seed", help="Study seed."),
-    workers: int | None = typer.Option(None, "--workers", help=WORKERS_HELP),
-    scheduler: str | None = typer.Option(None, "--scheduler", help=SCHEDULER_HELP),
+    workers: int | None = WORKERS,
+    scheduler: str | None = SCHEDULER,
 ) -> None:
     """Learned policies on other heads (smaller, larger, the mannequin) without relearning."""
     from knitcap.checks import check_int

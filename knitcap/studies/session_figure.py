@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from knitcap.errors import KnitcapError
-from knitcap.fileio import write_bytes_atomic
+from knitcap.fileio import write_figure
 
 
 def session_rewards(store: Any, session_id: int) -> tuple[list[int], list[float], list[float]]:
@@ -29,7 +29,6 @@ def session_rewards(store: Any, session_id: int) -> tuple[list[int], list[float]
 
 def plot_session(store: Any, session_id: int, out: str | Path) -> None:
     """Write the session figure (PNG) to ``out``."""
-    import io
 
     import matplotlib
 
@@ -103,7 +102,4 @@ def plot_session(store: Any, session_id: int, out: str | Path) -> None:
         ax_p.set_ylabel("φ (rad)")
         ax_p.legend(fontsize=8)
     ax_p.set_title(f"paths in the (θ, φ) plane (cf. Fig. 9), world {rec.world}")
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
-    plt.close(fig)
-    write_bytes_atomic(buf.getvalue(), out)
+    write_figure(fig, out, dpi=110)

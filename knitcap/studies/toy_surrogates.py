@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from knitcap.fileio import write_bytes_atomic, write_json_atomic
+from knitcap.fileio import write_bytes_atomic, write_figure, write_json_atomic
 from knitcap.learn.config import SessionConfig
 from knitcap.learn.session import LearningSession
 from knitcap.studies.stats import wilson
@@ -166,7 +166,4 @@ def plot_solved_curves(rows: list[dict[str, Any]], out: str | Path, budget: int 
     ax.set_ylim(0, 1)
     ax.grid(alpha=0.3)
     ax.legend(loc="upper left", fontsize=8)
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=120)
-    plt.close(fig)
-    write_bytes_atomic(buf.getvalue(), out)
+    write_figure(fig, out, dpi=120)

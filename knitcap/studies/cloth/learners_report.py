@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import io
 import math
 from collections.abc import Sequence
 from pathlib import Path
@@ -10,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from knitcap.fileio import write_bytes_atomic
+from knitcap.fileio import write_figure
 
 
 def _ci(lo: float, hi: float, digits: int = 0) -> str:
@@ -108,10 +107,4 @@ def plot_learners(
     axes[1].set_ylim(-0.03, 1.03)
     axes[1].set_title("(b) the final policy over seeded randomised trials")
     fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
-    plt.close(fig)
-    out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    write_bytes_atomic(buf.getvalue(), out)
-    return out
+    return write_figure(fig, path, dpi=110)

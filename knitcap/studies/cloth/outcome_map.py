@@ -13,7 +13,6 @@ intervals, and per configuration the *band*: the phi whose success rate is at le
 
 from __future__ import annotations
 
-import io
 import json
 import time
 from collections.abc import Callable, Sequence
@@ -24,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from knitcap.errors import KnitcapError
-from knitcap.fileio import write_bytes_atomic, write_json_atomic
+from knitcap.fileio import write_bytes_atomic, write_figure, write_json_atomic
 from knitcap.policy.spline import Policy
 from knitcap.studies import stats
 from knitcap.studies.cloth.common import cached_world, jsonable, kind, trial_seed, world_key
@@ -262,10 +261,4 @@ def plot_map(summary: dict[str, Any], path: str | Path) -> Path:
     axes[1].set_ylabel(f"share of outcomes ({c['label']})")
     axes[1].legend(fontsize=8, ncol=4, loc="upper center", bbox_to_anchor=(0.5, -0.16))
     fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
-    plt.close(fig)
-    out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    write_bytes_atomic(buf.getvalue(), out)
-    return out
+    return write_figure(fig, path, dpi=110)
