@@ -19,7 +19,8 @@ def _option_default(fn, name: str):
 
 
 def test_a_robot_path_lasts_the_same_everywhere() -> None:
-    assert inspect.signature(DualArmTrajectory.from_policy).parameters["duration"].default == DEFAULT_DURATION_S
+    from_policy = inspect.signature(DualArmTrajectory.from_policy)
+    assert from_policy.parameters["duration"].default == DEFAULT_DURATION_S
     assert _option_default(policy_cmd.trajectory_cmd, "duration") == DEFAULT_DURATION_S
     assert _option_default(console_cmd.console, "duration") == DEFAULT_DURATION_S
     assert inspect.signature(Console.__init__).parameters["duration"].default == DEFAULT_DURATION_S
