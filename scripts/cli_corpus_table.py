@@ -101,9 +101,13 @@ def write_known(failing: dict[str, str]) -> None:
             print(f"not marked (a command of the corpus' owner): {cid}", file=sys.stderr)
             continue
         lines.append(f"    {json.dumps(cid)}: {json.dumps(owner)},")  # ruff format's quotes
-    lines.append("}")
+    rows = len(lines) - 1
+    if rows:
+        lines.append("}")
+    else:
+        lines[-1] += "}"  # as ruff format writes an empty dict
     path.write_text("\n".join(lines) + "\n")
-    print(f"wrote {path} ({len(lines) - 2} rows)")
+    print(f"wrote {path} ({rows} rows)")
 
 
 if __name__ == "__main__":

@@ -2,5 +2,4 @@
 Each is a strict xfail in tests/test_cli_corpus.py; regenerate with
 ``python scripts/cli_corpus_table.py --write-known`` after fixes (rows of fixed commands leave)."""
 
-KNOWN_FAILURES: dict[str, str] = {
-}
+KNOWN_FAILURES: dict[str, str] = {}
