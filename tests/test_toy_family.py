@@ -18,10 +18,10 @@ from knitcap import seeds
 from knitcap.errors import KnitcapError
 from knitcap.outcome import Outcome
 from knitcap.policy.spline import Policy
+from knitcap.policy.spline import grid_design_matrix as _basis
 from knitcap.worlds import make_world
 from knitcap.worlds.base import BatchWorld, Describable, SuccessOracle, World
 from knitcap.worlds.noisy import NoisyWorld, corrupt
-from knitcap.policy.spline import grid_design_matrix as _basis
 from knitcap.worlds.toy import ToyGeometry, ToyWorld, minimax_fit
 from knitcap.worlds.toy_family import (
     CENTRE_RANGE,

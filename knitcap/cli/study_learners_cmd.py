@@ -96,7 +96,7 @@ def learners_cmd(
         False, "--report-only", help="Only rebuild the tables and figures from sessions.csv."
     ),
 ) -> None:
-    """The learners on the toy family (issue 16): one CSV row a session, tables per world parameter bin, figures."""
+    """The learners on the toy family (issue 16): a CSV row a session, tables per parameter bin, figures."""
     from knitcap.checks import check_int
     from knitcap.studies.learners_family import check_overrides, run_family_study
     from knitcap.studies.learners_family_report import write_report

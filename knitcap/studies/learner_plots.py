@@ -158,11 +158,10 @@ def plot_family_gallery(worlds: Sequence[Any], path: Path, title: str) -> None:
         x, _ = band_slack(6, g)
         ax.plot(th, Policy(x).phi(th), color="#1f4e9c", lw=1.2)
         p = w.parameters
-        ax.set_title(
-            f"#{p['world']}: h {p['half_width']:.3f}, σ_d {p['sigma_delay']:.2f}, noise {100 * p['label_noise']:.0f} %"
-            + (", ceiling" if p["second_mode"] else ""),
-            fontsize=7,
-        )
+        noise = f"noise {100 * p['label_noise']:.0f} %"
+        ceiling = ", ceiling" if p["second_mode"] else ""
+        title = f"#{p['world']}: h {p['half_width']:.3f}, σ_d {p['sigma_delay']:.2f}, {noise}{ceiling}"
+        ax.set_title(title, fontsize=7)
         ax.set_xlim(0, math.pi)
         ax.set_ylim(0, math.pi / 2)
         ax.tick_params(labelsize=6)

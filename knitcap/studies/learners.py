@@ -382,7 +382,8 @@ def write_all(res: LearnersResult, out: Path, figures: Path) -> list[Path]:
     plot_curves(
         [c for c in curves if c[1] in ("delay", "noise", "shape", "baselines")],
         robust,
-        f"robustness ({n.get('delay', 0)} sessions per setting; the whole-window variant fewer: see the table)",
+        f"robustness ({n.get('delay', 0)} sessions per setting; the whole-window variant fewer: "
+        "see the table)",
         res.max_rollouts,
     )
     return [*paths, head, robust]

@@ -182,17 +182,16 @@ def _summary_line(title: str, learner: str, rows: Sequence[Row], budget: int) ->
     c150, c300 = s.get("ci_150", [math.nan] * 2), s.get("ci_300", [math.nan] * 2)
     mci = s["median_ci"]
     ci = f"{median_text(mci[0], budget)}–{median_text(mci[1], budget)}"
-    line = (
-        f"| {title} | {learner} | {worlds} | {s['sessions']} | {pct(s.get('solved_150', math.nan))} "
-        f"({pct(c150[0])}–{pct(c150[1])}) | {pct(s.get('solved_300', math.nan))} ({pct(c300[0])}–{pct(c300[1])}) "
-        f"| {median_text(s['median'], budget)} ({ci}) |"
-    )
+    s150 = f"{pct(s.get('solved_150', math.nan))} ({pct(c150[0])}–{pct(c150[1])})"
+    s300 = f"{pct(s.get('solved_300', math.nan))} ({pct(c300[0])}–{pct(c300[1])})"
+    med = f"{median_text(s['median'], budget)} ({ci})"
+    line = f"| {title} | {learner} | {worlds} | {s['sessions']} | {s150} | {s300} | {med} |"
     return line, {"title": title, "learner": learner, "worlds": worlds, **s}
 
 
 HEADER = (
-    "| {first} | learner | worlds | sessions | solved ≤ 150 (95 % CI) | solved ≤ 300 (95 % CI) | median rollouts (95 % CI) |\n"
-    "|---|---|---|---|---|---|---|"
+    "| {first} | learner | worlds | sessions | solved ≤ 150 (95 % CI) | solved ≤ 300 (95 % CI) "
+    "| median rollouts (95 % CI) |\n|---|---|---|---|---|---|---|"
 )
 
 
@@ -305,19 +304,26 @@ def report(rows: Sequence[Row], budget: int = BUDGET) -> tuple[str, dict[str, An
                 if p is None:
                     continue
                 cdata["paired"][learner] = p
-                pl.append(
-                    f"| {learner} | {p['worlds']} | {p['sessions']} | {p['faster']} / {p['ties']} / {p['slower']} "
-                    f"| {p['sign_150']['a_only']} / {p['sign_150']['b_only']} (p = {p['sign_150']['p_value']:.2g}) "
-                    f"| {p['sign_300']['a_only']} / {p['sign_300']['b_only']} (p = {p['sign_300']['p_value']:.2g}) "
-                    f"| {p['rank']['median_difference']:g} (p = {p['rank']['p_value']:.2g}) | {len(p['worse_worlds'])} |"
-                )
+                s150, s300, rk = p["sign_150"], p["sign_300"], p["rank"]
+                cells = [
+                    learner,
+                    str(p["worlds"]),
+                    str(p["sessions"]),
+                    f"{p['faster']} / {p['ties']} / {p['slower']}",
+                    f"{s150['a_only']} / {s150['b_only']} (p = {s150['p_value']:.2g})",
+                    f"{s300['a_only']} / {s300['b_only']} (p = {s300['p_value']:.2g})",
+                    f"{rk['median_difference']:g} (p = {rk['p_value']:.2g})",
+                    str(len(p["worse_worlds"])),
+                ]
+                pl.append("| " + " | ".join(cells) + " |")
             if pl:
                 lines += [
                     "Paired with the paper's method (same world, same session seed):",
                     "",
-                    "| learner | worlds | sessions | faster / tie / slower | solved ≤ 150 only by it / only by the paper "
-                    "| solved ≤ 300 only by it / only by the paper | median difference of rollouts (signed-rank) "
-                    "| worlds where it is worse |",
+                    "| learner | worlds | sessions | faster / tie / slower "
+                    "| solved ≤ 150 only by it / only by the paper "
+                    "| solved ≤ 300 only by it / only by the paper "
+                    "| median difference of rollouts (signed-rank) | worlds where it is worse |",
                     "|---|---|---|---|---|---|---|---|",
                     *pl,
                     "",
@@ -344,10 +350,10 @@ def report(rows: Sequence[Row], budget: int = BUDGET) -> tuple[str, dict[str, An
             )
             lo, hi = c["share_ci"] or [math.nan, math.nan]
             got = f"{pct(c['share'])} ({pct(lo)}–{pct(hi)}), median {median_text(c['median'], budget)}"
-            tl.append(
-                f"| {c['target']} | {c['learner']} | {c['worlds']} | {c['sessions']} | {need} | {got} | {'yes' if c['met'] else 'no'} |"
-            )
-        lines = tl + [""] + lines
+            met = "yes" if c["met"] else "no"
+            who = f"{c['target']} | {c['learner']} | {c['worlds']} | {c['sessions']}"
+            tl.append(f"| {who} | {need} | {got} | {met} |")
+        lines = [*tl, "", *lines]
     return "\n".join(lines) + "\n", data
 
 

@@ -71,9 +71,8 @@ from scipy.optimize import linprog
 from knitcap.checks import check_choice, check_float, check_int
 from knitcap.errors import KnitcapError
 from knitcap.outcome import Outcome
-from knitcap.policy.spline import PHI_MAX, THETA_MAX, Policy, validate_controls
+from knitcap.policy.spline import PHI_MAX, THETA_MAX, Policy, grid_design_matrix, validate_controls
 from knitcap.worlds.noisy import NoisyWorld, corrupt
-from knitcap.policy.spline import grid_design_matrix
 from knitcap.worlds.toy import ToyWorld
 
 FloatArray = NDArray[np.float64]
