@@ -84,7 +84,15 @@ SPECS = {
     "none": SurrogateSpec.of("none"),
     "preselect": SurrogateSpec.of("preselect"),
     "replace": SurrogateSpec.of("replace"),
-    "failure-structure without injection": SurrogateSpec.of("failure-structure", failure_inject=0),
+    "failure-structure without injection": SurrogateSpec.of(
+        "failure-structure", failure_inject=0, failure_exploit=0, failure_ladder=0
+    ),
+    "failure-structure without injection, 3 batches": SurrogateSpec.of(
+        "failure-structure", failure_inject=0, failure_exploit=0, failure_ladder=0, failure_batches=3
+    ),
+    "failure-structure without injection, issue 9's rules": SurrogateSpec.of(
+        "failure-structure", failure_inject=0, failure_attribution="local"
+    ),
 }
 
 
@@ -103,7 +111,7 @@ def test_batched_step_mirrors_the_strategy(name: str, seed: int) -> None:
 def test_the_batched_failure_step_injects_the_lowest_safe_path() -> None:
     """With injection (pycma's special handling of injected solutions is not mirrored), the first
     candidate of every later generation is the strategy's lowest safe path."""
-    spec = SurrogateSpec.of("failure-structure", failure_inject=1)
+    spec = SurrogateSpec.of("failure-structure", failure_inject=1, failure_attribution="local")
     rolled, _ = batched_session(spec, 5)
     ref = make_surrogate(spec)
     lam = SessionConfig().lam

@@ -9,6 +9,7 @@ import numpy as np
 
 from knitcap.learn import snapshot
 from knitcap.learn.batched import FailureStep
+from knitcap.learn.config import FailureSettings
 from knitcap.learn.optimizer import ActiveCMA
 from knitcap.learn.session import LearningSession, SessionConfig, rollout_seed
 from knitcap.learn.surrogates.failure import FailureStructure
@@ -34,12 +35,13 @@ def test_session_is_reproducible_from_its_seed_and_solves() -> None:
 
 
 # Sessions of docs/results/learners-data/learners-sessions.csv (made by the study loop before it
-# became a LearningSession): (group, learner, sigma_delay, noise, shape, session, rollouts to solve)
+# became a LearningSession; issue 9's learner, "failure" there then, is "failure-local" now):
+# (group, learner, sigma_delay, noise, shape, session, rollouts to solve)
 COMMITTED = [
     ("headline", "paper", 0.0, 0.0, "default", 0, 234.0),
-    ("headline", "failure", None, 0.0, "default", 3, 63.0),
+    ("headline", "failure-local", None, 0.0, "default", 3, 63.0),
     ("headline", "failure-window", np.pi / 8, 0.0, "default", 1, 27.0),
-    ("noise", "failure", None, 0.1, "default", 2, 126.0),
+    ("noise", "failure-local", None, 0.1, "default", 2, 126.0),
     ("shape", "paper", None, 0.0, "wavy", 0, 117.0),
 ]
 
@@ -91,8 +93,9 @@ def test_resume_from_the_store_equals_uninterrupted(tmp_path: Path) -> None:
 
 
 def test_injected_lowest_safe_path_is_rolled_out_first() -> None:
+    """Issue 9's rules: the lowest safe path(s) come first in every generation but the first."""
     seed = 4
-    sur = FailureStructure()
+    sur = FailureStructure(FailureSettings(attribution="local"))
     cfg = SessionConfig(seed=seed)
     opt = ActiveCMA(cfg.initial_mean(), cfg.sigma0, seed=11)
     planned = 0

@@ -121,7 +121,8 @@ class FailureSettings(Settings):
             "failure_window",
             float,
             0.4,
-            "g (rad): how far before theta_fail the cause of a failure may lie",
+            "g (rad): how far before theta_fail the cause of a failure may lie (local and window "
+            "attribution; delay attribution learns it)",
             0.0,
             math.pi,
         )
@@ -148,7 +149,14 @@ class FailureSettings(Settings):
     )
     pool: int = param(Param("failure_pool", int, 200, "candidates drawn per generation", 2, CANDIDATES_MAX))
     inject: int = param(
-        Param("failure_inject", int, 2, "lowest safe paths injected per generation (0, 1 or 2)", 0, 2)
+        Param(
+            "failure_inject",
+            int,
+            2,
+            "lowest safe paths injected per generation (delay attribution: per batch), 0, 1 or 2",
+            0,
+            2,
+        )
     )
     sigma_cap: float = param(
         Param(
@@ -176,9 +184,98 @@ class FailureSettings(Settings):
         Param(
             "failure_attribution",
             str,
-            "local",
-            "where a failure record binds: local (below the safe envelope) or window (all of it)",
-            choices=("local", "window"),
+            "delay",
+            "where a failure's cause is taken to lie: delay (where its path was below the safe envelope, "
+            "weighted by the learnt delay distribution; credible labels; the default), or issue 9's rules "
+            "local (below the envelope within the window g) or window (all of the window g)",
+            choices=("delay", "local", "window"),
+        )
+    )
+    mass: float = param(
+        Param(
+            "failure_mass",
+            float,
+            0.9,
+            "delay attribution: a record binds where this share of its cause lies; its window is this "
+            "quantile of the delay",
+            0.5,
+            1.0,
+            high_open=True,
+        )
+    )
+    delay_max: float = param(
+        Param(
+            "failure_delay_max",
+            float,
+            math.pi / 2,
+            "delay attribution: the largest delay scale sigma (rad) the learner considers",
+            0.0,
+            math.pi,
+            low_open=True,
+            display="pi/2",
+        )
+    )
+    outlier: float = param(
+        Param(
+            "failure_outlier",
+            float,
+            0.1,
+            "delay attribution: the share of failure records the delay model lets be anything",
+            0.0,
+            1.0,
+            high_open=True,
+        )
+    )
+    copy_tol: float = param(
+        Param(
+            "failure_copy_tol",
+            float,
+            0.02,
+            "delay attribution: paths this close (rad, sup norm) are one path, and their labels vote",
+            0.0,
+            PHI_MAX,
+        )
+    )
+    exploit: int = param(
+        Param(
+            "failure_exploit",
+            int,
+            5,
+            "delay attribution: copies of the latest credible success rolled out again (0: none); when "
+            "mu of them succeed, the mean lands on it",
+            0,
+            LAMBDA_MAX,
+        )
+    )
+    ladder: int = param(
+        Param(
+            "failure_ladder",
+            int,
+            7,
+            "delay attribution: paths of the first generation that are the initial mean lowered step by step",
+            0,
+            LAMBDA_MAX,
+        )
+    )
+    ladder_step: float = param(
+        Param(
+            "failure_ladder_step",
+            float,
+            0.15,
+            "delay attribution: how much lower (rad) each path of the ladder is than the one before",
+            0.0,
+            PHI_MAX,
+            low_open=True,
+        )
+    )
+    batches: int = param(
+        Param(
+            "failure_batches",
+            int,
+            1,
+            "delay attribution: batches a generation is rolled out in, each planned from the ones before",
+            1,
+            LAMBDA_MAX,
         )
     )
 

@@ -11,9 +11,10 @@ with the same seeds (paired comparisons).
 
 Learners (:data:`LEARNERS`, :func:`learner_spec`): ``paper`` (kNN preselection, lambda_pre = 60,
 k = 2: the paper's method, the session's default), ``failure`` (the failure-structure learner with
-the defaults of :class:`~knitcap.learn.config.FailureSettings`), ``failure-window`` (the same
-with whole-window attribution, the rules of issue 9 as written), ``none`` (plain Active-CMA-ES)
-and ``lq`` (pycma's lq-CMA-ES surrogate).
+the defaults of :class:`~knitcap.learn.config.FailureSettings`: delay attribution, issue 16),
+``failure-local`` (issue 9's learner: local attribution, the default before issue 16),
+``failure-window`` (issue 9's rules as written: whole-window attribution), ``none`` (plain
+Active-CMA-ES) and ``lq`` (pycma's lq-CMA-ES surrogate).
 """
 
 from __future__ import annotations
@@ -35,7 +36,8 @@ BUDGET = 300
 CHECKPOINTS = (150, 300)
 LEARNERS: dict[str, str] = {
     "paper": "paper: Active-CMA-ES + kNN preselection (60, k = 2)",
-    "failure": "failure-structure learner",
+    "failure": "failure-structure learner (delay attribution, issue 16)",
+    "failure-local": "failure-structure, local attribution (issue 9)",
     "failure-window": "failure-structure, whole-window attribution (issue 9 as written)",
     "none": "plain Active-CMA-ES",
     "lq": "lq-CMA-ES (pycma)",
@@ -51,6 +53,8 @@ def learner_spec(name: str, failure_params: Mapping[str, Any] | None = None) -> 
         return SurrogateSpec.of("preselect", k=2, lambda_pre=60)
     if name == "failure":
         return SurrogateSpec.of("failure-structure", **fp)
+    if name == "failure-local":
+        return SurrogateSpec.of("failure-structure", **{**fp, "failure_attribution": "local"})
     if name == "failure-window":
         return SurrogateSpec.of("failure-structure", **{**fp, "failure_attribution": "window"})
     if name == "none":

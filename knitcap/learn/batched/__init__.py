@@ -3,7 +3,8 @@
 * :mod:`.cma`: Active-CMA-ES for S sessions at once, operation by operation pycma's (constants,
   sampling, tell, the box transform);
 * :mod:`.archive`: the real rollouts of every session and the kNN model on them;
-* :mod:`.strategies`: the batched mirror of each surrogate strategy (one generation step);
+* :mod:`.strategies`: the batched mirror of each surrogate strategy (one generation step), the
+  failure-structure learner's in :mod:`.failure`;
 * :mod:`.engine`: :func:`run_sessions`, the loop of one setting.
 """
 

@@ -21,10 +21,9 @@ from numpy.typing import NDArray
 
 from knitcap.errors import KnitcapError
 from knitcap.learn.batched.archive import Archive, knn_predict
-from knitcap.learn.batched.cma import BatchedCMA, bound_inverse
-from knitcap.learn.config import FailureSettings, SurrogateSpec
-from knitcap.learn.surrogates.failure_lp import lowest_safe_path
-from knitcap.learn.surrogates.failure_model import FAILED, FailureModel
+from knitcap.learn.batched.cma import BatchedCMA
+from knitcap.learn.batched.failure import FailureMirror
+from knitcap.learn.config import SurrogateSpec
 from knitcap.outcome import C_CONTACT
 
 FloatArray = NDArray[np.float64]
@@ -121,71 +120,12 @@ def step_replace(ctx: GenerationContext) -> Told | None:
     return Told(n_real)
 
 
-class FailureStep:
+class FailureStep(FailureMirror):
     """The failure-structure learner (:class:`~knitcap.learn.surrogates.failure.FailureStructure`)
-    as a batched step: an object with the step signature (a :class:`GenerationContext` in, a
-    :class:`Told` or None out).
-
-    It keeps one :class:`FailureModel` per session, fed from the archive (label, theta_fail, f and
-    the points); when ``run_sessions`` drops finished sessions the models are matched to the
-    remaining archive rows by their first rollout. Per generation: sigma is capped, each session's
-    lowest safe path replaces its first candidate (as a genotype, by the inverse box transform),
-    and the lambda - 1 others are the best of ``pool`` candidates by the session's model. pycma's
-    special handling of injected solutions in ``tell`` (no negative weight) is not reproduced: the
-    batched engine tells every candidate alike. One step object serves one ``run_sessions`` call.
-    """
-
-    def __init__(self, settings: FailureSettings | None = None, c_contact: float = C_CONTACT) -> None:
-        self.params = settings if settings is not None else FailureSettings()
-        self.c_contact = float(c_contact)
-        self.models: list[FailureModel] = []
-        self.seen = 0
-
-    def _sync(self, arch: Any, n: int, s: int) -> None:
-        if not self.models:
-            self.models = [FailureModel(n, self.params, self.c_contact) for _ in range(s)]
-        elif len(self.models) != s:
-            by_first = {m.x[0].tobytes(): m for m in self.models if m.size}
-            try:
-                self.models = [by_first[np.asarray(arch.x[j, 0], dtype=float).tobytes()] for j in range(s)]
-            except KeyError:
-                raise KnitcapError("the session models are out of step with the archive") from None
-        for j, model in enumerate(self.models):
-            for a in range(self.seen, arch.size):
-                code = int(arch.label[j, a])
-                tf = float(arch.theta_fail[j, a]) if code == FAILED else None
-                model.add(arch.x[j, a], code, tf, float(arch.f[j, a]))
-        self.seen = arch.size
+    as a batched step; its logic, and how it mirrors the strategy, in :mod:`.failure`."""
 
     def __call__(self, ctx: GenerationContext) -> Told | None:
-        opt, p = ctx.opt, self.params
-        lam, n, s = opt.k.lam, opt.k.n, opt.size
-        if p.pool < lam:
-            raise KnitcapError(f"the pool ({p.pool}) must be at least lambda ({lam})")
-        self._sync(ctx.archive, n, s)
-        cap = p.sigma_cap * opt.k.sigma0
-        opt.sigma = np.minimum(opt.sigma, cap)
-        geno, pheno = opt.ask(ctx.draw(p.pool))
-        chosen_g = np.empty((s, lam, n))
-        chosen_p = np.empty((s, lam, n))
-        for j, model in enumerate(self.models):
-            inj = lowest_safe_path(model) if p.inject and model.size else None
-            r = 0 if inj is None else 1
-            if model.size:
-                order = np.argsort(model.predict(pheno[j, r:]), kind="stable")[: lam - r] + r
-            else:
-                order = np.arange(r, lam)
-            chosen_g[j, r:], chosen_p[j, r:] = geno[j, order], pheno[j, order]
-            if inj is not None:
-                chosen_p[j, 0] = inj
-                chosen_g[j, 0] = bound_inverse(inj, opt.k)
-        if ctx.max_real < lam:
-            ctx.evaluate(chosen_p[:, : ctx.max_real])
-            return None
-        ev = ctx.evaluate(chosen_p)
-        opt.tell(chosen_g, ev.f)
-        opt.sigma = np.minimum(opt.sigma, cap)
-        return Told(lam)
+        return Told(ctx.opt.k.lam) if self.step(ctx) else None
 
 
 Step = Callable[[GenerationContext], "Told | None"]

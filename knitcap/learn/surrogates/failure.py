@@ -1,12 +1,25 @@
-"""A surrogate that learns from where a rollout failed (beyond the paper; issue 9).
+"""A surrogate that learns from where a rollout failed (beyond the paper; issues 9 and 16).
 
 The paper's kNN surrogate (§V) regresses f on the control points and ignores what every failed
-rollout tells: *where* it failed. This model uses only what a robot session also knows about each
-real rollout (the control points, hence the path phi(theta); the label; theta_fail; phi_mean; f)
-and one assumption about the task, the **monotone prior** of §VI: a lower path makes more contact
-with the head, and too much contact makes the cap slip out.
+rollout tells: *where* it failed. This learner uses only what a robot session also knows about
+each real rollout (the control points, hence the path phi(theta); the label; theta_fail; phi_mean;
+f) and one assumption about the task, the **monotone prior** of §VI: a lower path makes more
+contact with the head, and too much contact makes the cap slip out.
 
-Rules (all angles in radians, on the learner's own grid of ``grid`` evenly spaced theta):
+Two sets of rules, chosen by ``failure_attribution`` (:class:`~knitcap.learn.config.FailureSettings`):
+
+* ``delay`` (the default; issue 16): failures are reported late by a delay whose distribution the
+  learner estimates, and labels may lie. The model (:mod:`.failure_evidence`) weighs every claim a
+  rollout makes, sets aside the ones that conflict with the rest (repeated rollouts of a path
+  vote), and spreads each failure's cause over where its path was below the lowest safe height,
+  weighted by the delay density. Each generation is planned batch by batch
+  (:mod:`.failure_plan`): a ladder of lowered paths first, then copies of a credible success until
+  mu of the generation's rollouts are successes (the mean then lands on it), the lowest safe paths
+  of the model, and the best of a pool of CMA candidates by the model's predicted f.
+* ``local`` and ``window`` (issue 9, kept so that sessions stored with them resume exactly): the
+  rules below.
+
+Issue 9's rules (all angles in radians, on the learner's own grid of ``grid`` evenly spaced theta):
 
 * **Failure records.** A failure at theta_fail < pi says: somewhere in the window
   [theta_fail - g, theta_fail] this path was too low (g allows for delayed feedback). A candidate
@@ -51,9 +64,10 @@ otherwise theta_fail = (c_contact * phi_mean - f) / (1 - c_contact) (eq. 6) with
 phi_mean, exact up to the difference between the learner's and the world's sampling of phi_mean
 (for the toy world, none).
 
-Files: the model (records, envelope, predictions) in :mod:`.failure_model`, the linear programme
-in :mod:`.failure_lp`, the strategy here; its batched mirror in
-:mod:`knitcap.learn.batched.strategies`. Settings: :class:`knitcap.learn.config.FailureSettings`.
+Files: issue 9's model in :mod:`.failure_model`, the delay-attribution model in
+:mod:`.failure_evidence` (its delay posterior in :mod:`.failure_delay`), the batch plan in
+:mod:`.failure_plan`, the linear programme in :mod:`.failure_lp`, the strategy here; the batched
+mirror in :mod:`knitcap.learn.batched.failure`. Settings: :class:`knitcap.learn.config.FailureSettings`.
 """
 
 from __future__ import annotations
@@ -67,8 +81,10 @@ from knitcap.errors import KnitcapError
 from knitcap.learn.config import FailureSettings
 from knitcap.learn.optimizer import ActiveCMA
 from knitcap.learn.surrogates.base import Batches, GenerationResult, Surrogate
+from knitcap.learn.surrogates.failure_evidence import EvidenceModel
 from knitcap.learn.surrogates.failure_lp import lowest_safe_path
 from knitcap.learn.surrogates.failure_model import FailureModel, outcome_from_f
+from knitcap.learn.surrogates.failure_plan import GenerationState, batch_sizes, plan_batch
 from knitcap.outcome import C_CONTACT, Outcome
 
 FloatArray = NDArray[np.float64]
@@ -84,13 +100,19 @@ class FailureStructure(Surrogate):
         super().__init__(settings if settings is not None else FailureSettings())
         self.params: FailureSettings = self.settings  # type: ignore[assignment]
         self.c_contact = float(c_contact)
-        self.model: FailureModel | None = None
+        self.model: FailureModel | EvidenceModel | None = None
         self._pending: list[Outcome] = []
         self.injected_total = 0
 
-    def _model(self, n: int) -> FailureModel:
+    @property
+    def delay_rules(self) -> bool:
+        """Whether the delay-attribution rules (issue 16) are in use, not issue 9's."""
+        return self.params.attribution == "delay"
+
+    def _model(self, n: int) -> Any:
         if self.model is None:
-            self.model = FailureModel(n, self.params, self.c_contact)
+            cls = EvidenceModel if self.delay_rules else FailureModel
+            self.model = cls(n, self.params, self.c_contact)
         return self.model
 
     def observe_outcomes(self, xs: list[FloatArray], outcomes: list[Outcome]) -> None:
@@ -128,6 +150,9 @@ class FailureStructure(Surrogate):
         return out
 
     def generation(self, opt: ActiveCMA, max_real: int) -> Batches:
+        if self.delay_rules:
+            result = yield from self._planned_generation(opt, max_real)
+            return result
         lam = opt.popsize
         p = self.params
         if p.pool < lam:
@@ -154,6 +179,46 @@ class FailureStructure(Surrogate):
         self.injected_total += n_inj
         opt.cap_sigma(p.sigma_cap)
         return GenerationResult(True, list(values), n_real=lam, info={"injected": n_inj})
+
+    def _planned_generation(self, opt: ActiveCMA, max_real: int) -> Batches:
+        """One generation batch by batch (:mod:`.failure_plan`): the pool is drawn first, then each
+        batch's injections (pycma's ``ask`` of them plus one sample, which is not used, so that
+        the random stream does not depend on how many were injected), then its pool picks."""
+        lam, p = opt.popsize, self.params
+        if p.pool < lam:
+            raise KnitcapError(f"the pool ({p.pool}) must be at least lambda ({lam})")
+        opt.cap_sigma(p.sigma_cap)
+        model = self._model(opt.dim)
+        mean = opt.mean_in_box()
+        pool = opt.ask(p.pool)
+        pool_arr = np.stack(pool)
+        taken = np.zeros(len(pool), dtype=bool)
+        sizes = [lam] if model.size == 0 else batch_sizes(lam, p.batches)
+        gen = GenerationState(start=model.size, left=lam, mu=max(1, lam // 2))  # pycma's mu
+        chosen: list[FloatArray] = []
+        values: list[float] = []
+        n_inj = 0
+        for size in sizes:
+            inj, picks = plan_batch(model, p, gen, size, pool_arr, taken, mean)
+            opt.inject(inj)
+            extra = opt.ask(len(inj) + 1)
+            batch = [*extra[: len(inj)], *(pool[i] for i in picks)]
+            use = batch[: max(0, max_real - len(chosen))]
+            if not use:
+                return GenerationResult(False, n_real=len(chosen))
+            got = yield use
+            self._observe_all(use, got)
+            self._pending = []
+            chosen += use
+            values += list(got)
+            n_inj += min(len(inj), len(use))
+            gen.left -= size
+            if len(use) < len(batch):
+                return GenerationResult(False, n_real=len(chosen))
+        opt.tell(chosen, values)
+        self.injected_total += n_inj
+        opt.cap_sigma(p.sigma_cap)
+        return GenerationResult(True, values, n_real=lam, info={"injected": n_inj})
 
     # -- explicit state -----------------------------------------------------------------------------
     def state(self) -> dict[str, Any]:
