@@ -268,6 +268,17 @@ class FailureSettings(Settings):
             low_open=True,
         )
     )
+    cap_bounds: bool = param(
+        Param(
+            "failure_cap_bounds",
+            int,
+            1,
+            "delay attribution: 1 to hold a failure record's bound at the safe envelope where the "
+            "failed path + m would lie above it (0: not)",
+            0,
+            1,
+        )
+    )
     batches: int = param(
         Param(
             "failure_batches",

@@ -54,8 +54,12 @@ class DelayPosterior:
             self.weights = np.full(self.sigma.size, 1.0 / self.sigma.size)
         else:
             s = self.sigma[:, None]
-            hn = math.sqrt(2.0 / math.pi) / s * np.exp(-0.5 * (np.maximum(u, 0.0)[None, :] / s) ** 2)
-            loglik = np.log((1.0 - self.outlier) * hn + self.outlier / THETA_MAX).sum(axis=1)
+            log_hn = (
+                math.log(math.sqrt(2.0 / math.pi)) - np.log(s) - 0.5 * (np.maximum(u, 0.0)[None, :] / s) ** 2
+            )
+            if self.outlier > 0:
+                log_hn = np.logaddexp(math.log1p(-self.outlier) + log_hn, math.log(self.outlier / THETA_MAX))
+            loglik = log_hn.sum(axis=1)
             w = np.exp(loglik - loglik.max())
             self.weights = w / w.sum()
         self._cdf = self.weights @ erf(_CDF_GRID[None, :] / (self.sigma[:, None] * _SQRT2))
@@ -75,8 +79,7 @@ class DelayPosterior:
 
     def quantile(self, q: float) -> float:
         """The ``q`` quantile of the predictive delay (radians, at most pi)."""
-        i = int(np.searchsorted(self._cdf, float(q)))
-        return float(_CDF_GRID[min(i, _CDF_GRID.size - 1)])
+        return float(np.interp(float(q), self._cdf, _CDF_GRID))
 
     def state(self) -> FloatArray:
         """The posterior weights (the whole state)."""

@@ -319,11 +319,15 @@ class EvidenceModel:
         d = self.params.trust if trust is None else float(trust)
         env = self.filled()
         lb = np.full(self.params.grid, -np.inf) if env is None else env - d
+        cap = np.full(self.params.grid, PHI_MAX) if env is None else np.minimum(env, PHI_MAX)
         for j, (sel, _w, binds) in self.cause.items():
             if j == skip:
                 continue
             idx = sel[binds]
-            lb[idx] = np.maximum(lb[idx], self._paths[j, idx] + m)
+            limit = self._paths[j, idx] + m
+            if self.params.cap_bounds:
+                limit = np.minimum(limit, cap[idx])
+            lb[idx] = np.maximum(lb[idx], limit)
         return np.minimum(lb, PHI_MAX)
 
     def most_binding(self, trust: float | None = None) -> int:
