@@ -268,15 +268,26 @@ class FailureSettings(Settings):
             low_open=True,
         )
     )
-    cap_bounds: bool = param(
+    bound_share: float = param(
         Param(
-            "failure_cap_bounds",
-            int,
-            1,
-            "delay attribution: 1 to hold a failure record's bound at the safe envelope where the "
-            "failed path + m would lie above it (0: not)",
-            0,
-            1,
+            "failure_bound_share",
+            float,
+            0.5,
+            "delay attribution: a failure record's bound (its path + m) goes at most this share of the "
+            "way from the failed path up to the safe envelope (0.5: halfway, a bisection; 1: up to the "
+            "envelope)",
+            0.0,
+            1.0,
+        )
+    )
+    objective: str = param(
+        Param(
+            "failure_objective",
+            str,
+            "hug",
+            "delay attribution: the injected path keeps closest to its bounds (hug) or has the least "
+            "phi_mean (mean, issue 9's)",
+            choices=("hug", "mean"),
         )
     )
     batches: int = param(

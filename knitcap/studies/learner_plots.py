@@ -169,3 +169,57 @@ def plot_family_gallery(worlds: Sequence[Any], path: Path, title: str) -> None:
         ax.set_visible(False)
     fig.suptitle(title, fontsize=10)
     _save(fig, path, dpi=90)
+
+
+def plot_model_state(
+    path: Path, seed: int = 3, generations: Sequence[int] = (1, 2, 3), world: Any = None
+) -> None:
+    """What the failure-structure learner (delay attribution) knows after some generations of one
+    session on the toy (default) or ``world``: credible early failures (red, thick where their
+    cause binds), failures set aside (grey), failures at the release (orange), credible successes
+    (blue), the safe envelope (black dashes), the bound the next probe keeps (grey line), the next
+    probe (purple) and the CMA mean (green), on the world's regions (Fig. 6)."""
+    from knitcap.learn.config import SessionConfig, SurrogateSpec
+    from knitcap.learn.session import LearningSession
+    from knitcap.learn.surrogates.failure_lp import lowest_safe_path
+    from knitcap.worlds.toy import ToyWorld, plot_regions
+
+    plt = _pyplot()
+    w = world if world is not None else ToyWorld()
+    spec = SurrogateSpec.of("failure-structure")
+    s = LearningSession.create(w, SessionConfig(seed=int(seed), surrogate=spec, stop_rule="budget"))
+    fig, axes = plt.subplots(
+        1, len(generations), figsize=(5.0 * len(generations), 3.8), squeeze=False, constrained_layout=True
+    )
+    for ax, upto in zip(axes.flat, generations, strict=True):
+        s.run(max_generations=upto - s.generation)
+        m = s.surrogate.model
+        assert m is not None
+        m.refresh()
+        plot_regions(w.geometry, ax=ax)
+        th = m.theta
+        for i in range(m.size):
+            failed, early = m.label[i] == 0, m.theta_fail[i] < math.pi - 1e-9
+            colour = "#1f4e9c" if not failed else ("#c00000" if early else "#e69138")
+            if not m.credible[i]:
+                colour = "#888888"
+            ax.plot(th, m.paths[i], color=colour, lw=0.6, alpha=0.55, ls="-" if m.credible[i] else ":")
+            if i in m.cause:
+                sel, _w, binds = m.cause[i]
+                idx = sel[binds]
+                ax.plot(th[idx], m.paths[i][idx], ".", color="#c00000", ms=2.5)
+        env = m.filled()
+        if env is not None:
+            ax.plot(th, env, "k--", lw=1.2, label="safe envelope")
+        lb = m.lower_bounds()
+        ax.plot(th, np.where(np.isfinite(lb), lb, np.nan), color="#555555", lw=1.0, label="the probe's bound")
+        probe = lowest_safe_path(m, objective=m.params.objective)
+        if probe is not None:
+            ax.plot(th, m.path(probe)[0], color="#7b2fbf", lw=2.0, label="next probe")
+        ax.plot(th, m.path(s.mean)[0], color="#2ca02c", lw=2.0, label="CMA mean")
+        ax.set_title(
+            f"after {s.generation} generation(s), {m.size} rollouts; delay σ ≈ {m.delay.mean_sigma:.2f} rad",
+            fontsize=9,
+        )
+        ax.legend(fontsize=6, loc="upper right")
+    _save(fig, path)

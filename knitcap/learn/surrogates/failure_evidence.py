@@ -44,7 +44,9 @@ below the failed path + ``margin`` at every angle of the record's cause, and whe
 more than the trust distance below E; otherwise it fails at the release, unless it lies within
 ``success_radius`` (control space) of a credible success, when it gets that success's f.
 :meth:`lower_bounds` is the height an injected path must keep (E - trust, and each record's failed
-path + margin where it binds), for :mod:`.failure_lp`.
+path + margin where it binds, but at most the share ``bound_share`` of the way from the failed
+path up to E: where a failed path and a safe one are close, the edge between them is searched by
+bisection), for :mod:`.failure_lp`.
 """
 
 from __future__ import annotations
@@ -319,14 +321,15 @@ class EvidenceModel:
         d = self.params.trust if trust is None else float(trust)
         env = self.filled()
         lb = np.full(self.params.grid, -np.inf) if env is None else env - d
-        cap = np.full(self.params.grid, PHI_MAX) if env is None else np.minimum(env, PHI_MAX)
+        share = self.params.bound_share
         for j, (sel, _w, binds) in self.cause.items():
             if j == skip:
                 continue
             idx = sel[binds]
-            limit = self._paths[j, idx] + m
-            if self.params.cap_bounds:
-                limit = np.minimum(limit, cap[idx])
+            failed = self._paths[j, idx]
+            limit = failed + m
+            if env is not None:
+                limit = np.minimum(limit, failed + share * (env[idx] - failed))
             lb[idx] = np.maximum(lb[idx], limit)
         return np.minimum(lb, PHI_MAX)
 

@@ -1,31 +1,63 @@
-"""The lowest safe path of the failure-structure learner: a linear programme over the control points."""
+"""The lowest safe path of the failure-structure learner: a linear programme over the control points.
+
+The path is linear in the control points (phi = B @ P on the model's grid, §IV), so finding a
+path above the model's lower bounds lb is a linear programme (HiGHS, ``scipy.optimize.linprog``),
+with one of two objectives:
+
+* ``mean`` (issue 9): the least phi_mean: minimise mean(B) @ P subject to B @ P >= lb;
+* ``hug``: the path that keeps closest to the bounds, in the worst case: minimise t + a small
+  share (:data:`HUG_MEAN`) of phi_mean subject to lb <= B @ P <= lb + t. A path that follows the
+  edge below the success region from close above stays inside a band above that edge of any
+  width it can fit, where the least-mean path may bulge up between the points it touches.
+
+Both keep 0 <= P <= pi/2; rows where lb = -inf are left out.
+"""
 
 from __future__ import annotations
+
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import linprog
 
-from knitcap.learn.surrogates.failure_model import FailureModel
 from knitcap.policy.spline import PHI_MAX
 
 FloatArray = NDArray[np.float64]
 
 
-def lowest_safe_path(
-    model: FailureModel, margin: float | None = None, trust: float | None = None, skip: int = -1
-) -> FloatArray | None:
-    """The control points in [0, pi/2] of least phi_mean whose path keeps the model's
-    :meth:`~FailureModel.lower_bounds` (record ``skip`` left out); None before anything is known.
+HUG_MEAN = 0.05
+"""The weight of phi_mean beside the worst-case distance t in the ``hug`` objective."""
 
-    The path is linear in the control points (phi = B @ P on the model's grid, §IV), so this is a
-    linear programme: minimise mean(B) @ P subject to B @ P >= lb where lb is finite and
-    0 <= P <= pi/2, solved by HiGHS (``scipy.optimize.linprog``)."""
+
+def lowest_safe_path(
+    model: Any,
+    margin: float | None = None,
+    trust: float | None = None,
+    skip: int = -1,
+    objective: str = "mean",
+) -> FloatArray | None:
+    """The control points in [0, pi/2] of the path that keeps the model's ``lower_bounds``
+    (record ``skip`` left out) with the ``objective`` of the module docstring; None before
+    anything is known."""
     lb = model.lower_bounds(margin, trust, skip)
     rows = np.isfinite(lb)
     if not rows.any():
         return None
     b = model.basis
+    if objective == "hug":
+        br = b[rows]
+        m = br.shape[0]
+        res = linprog(
+            np.r_[HUG_MEAN * b.mean(axis=0), 1.0],
+            A_ub=np.block([[-br, np.zeros((m, 1))], [br, -np.ones((m, 1))]]),
+            b_ub=np.r_[-lb[rows], lb[rows]],
+            bounds=[(0.0, PHI_MAX)] * model.n + [(0.0, None)],
+            method="highs",
+        )
+        if not res.success:  # pragma: no cover - x = pi/2, t = pi/2 is always feasible
+            return None
+        return np.clip(np.asarray(res.x[: model.n], dtype=float), 0.0, PHI_MAX)
     res = linprog(
         b.mean(axis=0),
         A_ub=-b[rows],

@@ -16,7 +16,8 @@ the generation is told to Active-CMA-ES once all lambda are in. The plan of a ba
    success until the generation holds ``exploit`` credible successes. The copies also test the
    success: if it was a lying label, they come back failures and outvote it.
 3. **Probe**: the lowest safe path of the model (:mod:`.failure_lp`) and, with ``inject`` = 2, the
-   same without the record that binds most (it tests whether that record is real).
+   same without the record that binds most (it tests whether that record is real), each only if
+   its path differs by more than ``copy_tol`` from every path rolled out or planned already.
 4. The rest of the batch: the best untaken candidates of the generation's pool (``pool`` draws
    from the CMA distribution) by the model's predicted f; before the model knows anything, the
    first untaken ones.
@@ -64,6 +65,15 @@ class GenerationState:
     mu: int
 
 
+def _novel(model: EvidenceModel, x: FloatArray, planned: list[FloatArray]) -> bool:
+    """Whether the path of ``x`` differs (by more than ``copy_tol``, sup norm) from every path
+    rolled out or planned already: a probe the model has seen adds nothing."""
+    q = model.path(x)[0]
+    tol = model.params.copy_tol
+    seen = [*model.paths, *(model.path(o)[0] for o in planned)]
+    return not seen or bool(np.min(np.max(np.abs(np.asarray(seen) - q), axis=1)) > tol)
+
+
 def plan_batch(
     model: EvidenceModel,
     settings: FailureSettings,
@@ -87,13 +97,12 @@ def plan_batch(
             if have < p.exploit and lam_left + have >= gen.mu:
                 inj = [model.x[wins[-1]].copy()] * min(slots, p.exploit - have)
         if len(inj) < slots and p.inject:
-            first = lowest_safe_path(model)
-            if first is not None:
-                inj.append(first)
-            if p.inject == 2 and len(inj) < slots:
-                second = lowest_safe_path(model, skip=model.most_binding())
-                if second is not None and not any(np.array_equal(second, o) for o in inj):
-                    inj.append(second)
+            probes = [lowest_safe_path(model, objective=p.objective)]
+            if p.inject == 2:
+                probes.append(lowest_safe_path(model, skip=model.most_binding(), objective=p.objective))
+            for x in probes:
+                if len(inj) < slots and x is not None and _novel(model, x, inj):
+                    inj.append(x)
     inj = inj[:slots]
     k = slots - len(inj)
     free = np.nonzero(~taken)[0]
