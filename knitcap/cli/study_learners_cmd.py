@@ -1,5 +1,5 @@
-"""``knitcap study learners`` (the toy family), ``learners-toy`` (the project's toy) and
-``learners-cloth``: the paper's learner against the failure-structure learner.
+"""``knitcap study learners`` (the toy family) and ``learners-toy`` (the project's toy): the paper's
+learner against the failure-structure learner (the cloth world's is ``cloth-learners``).
 
 Commands register on :data:`knitcap.cli.app.study_app` when imported; heavy imports live inside
 the command functions so that ``knitcap --help`` stays fast.
@@ -184,36 +184,3 @@ def learners_toy_cmd(
     paths = write_all(res, out, figures)
     typer.echo(markdown_table(res))
     typer.echo(f"wrote {', '.join(str(p) for p in paths)}", err=True)
-
-
-@study_app.command("learners-cloth")
-def learners_cloth_cmd(
-    out: Path = typer.Option(..., "--out", help="JSON file for the sessions and the summary."),
-    seeds: str = typer.Option("1,2,3,4,5", "--seeds", help="Comma-separated session seeds."),
-    surrogates: str = typer.Option(
-        "preselect,failure-structure", "--surrogates", help="Comma-separated surrogate strategies."
-    ),
-    max_rollouts: int = typer.Option(150, "--max-rollouts", help="Budget of real rollouts per session."),
-    workers: int = typer.Option(2, "--workers", help="Cloth simulation worker processes."),
-) -> None:
-    """The learners in the cloth world (issue 9, item 3): the robot's stop rule, the default head."""
-    import json
-
-    from knitcap.checks import check_int, check_seed
-    from knitcap.fileio import write_bytes_atomic
-    from knitcap.learn.config import SURROGATES
-    from knitcap.studies.learners_cloth import run
-
-    try:
-        seed_list = [check_seed("--seeds", int(s)) for s in seeds.split(",") if s.strip()]
-    except ValueError:
-        raise KnitcapError(f"--seeds must be comma-separated integers, got {seeds!r}") from None
-    names = [s.strip() for s in surrogates.split(",") if s.strip()]
-    for s in names:
-        if s not in SURROGATES:
-            raise KnitcapError(f"--surrogates: unknown surrogate {s!r}; choose from {', '.join(SURROGATES)}")
-    check_int("--max-rollouts", max_rollouts, 1, 100_000)
-    check_int("--workers", workers, 1, 512)
-    result = run(seed_list, names, max_rollouts, workers)
-    write_bytes_atomic((json.dumps(result, indent=2) + "\n").encode("utf-8"), out)
-    typer.echo(json.dumps(result["summary"]))

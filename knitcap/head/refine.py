@@ -6,15 +6,14 @@ the ellipsoid." gamma' rotates the initial ellipsoid about the axis w' through t
 C_v and C_w then move the centre along the new v and w (within the new symmetry plane); b = c and
 alpha, beta stay at their initial values.
 
+Beyond the paper (issue 14, item 3): with a :class:`ProportionPrior`, b = c becomes a fifth
+variable, and the objective adds the prior's penalty on the head's proportion a / b (the unseen
+back of the head is then sized by the visible front, top and sides together with what heads are
+like, instead of by the height above the nose alone): see :mod:`knitcap.head.prior`.
+
 Speed: a generation's lambda = 8 candidate ellipsoids are evaluated in one vectorised call of
-:func:`batched_ellipsoid_distance`, a safeguarded Newton solution of the same secular equation as
-Eberly's bisection (:mod:`knitcap.geometry.distance`): for a point y (abs. values) and semi-axes e,
-the closest point is x_i = e_i^2 y_i / (t + e_i^2), where t > -min e_i^2 is the root of
-
-    F(t) = sum_i (e_i y_i / (t + e_i^2))^2 - 1,
-
-which is convex and decreasing there, so Newton's iteration started left of the root (at the lower
-bound max_i e_i y_i - e_i^2) increases monotonically to it.
+:func:`knitcap.geometry.distance.batch_ellipsoid_signed_distance` (Newton on Eberly's secular
+equation, batched over the candidates).
 """
 
 from __future__ import annotations
@@ -27,54 +26,15 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from knitcap.errors import KnitcapError
+from knitcap.geometry.distance import batch_ellipsoid_signed_distance
 from knitcap.geometry.ellipsoid import Ellipsoid
+from knitcap.head.prior import ProportionPrior
+from knitcap.head.silhouette import FreeSpace
 
 FloatArray = NDArray[np.float64]
 
-#: Scales of the CMA-ES variables (a, gamma', C_v, C_w): metres, radians, metres, metres.
-PARAM_SCALE = np.array([0.01, 0.05, 0.01, 0.01])
-
-
-def batched_ellipsoid_distance(local: ArrayLike, semi_axes: ArrayLike, iterations: int = 60) -> FloatArray:
-    """Signed distances (negative inside) of points ``local`` (k, n, 3), each batch in the frame of
-    its own ellipsoid with ``semi_axes`` (k, 3): an array (k, n). Same maths as Eberly's method."""
-    pts = np.asarray(local, float)
-    e = np.asarray(semi_axes, float)
-    y = [np.abs(pts[..., i]) for i in range(3)]  # (k, n) each
-    ei = [e[:, i : i + 1] for i in range(3)]  # (k, 1) each
-    e2 = [x * x for x in ei]
-    ey2 = [(ei[i] * y[i]) ** 2 for i in range(3)]
-    emin2 = np.minimum(np.minimum(e2[0], e2[1]), e2[2])
-    t = np.maximum(np.maximum(ei[0] * y[0] - e2[0], ei[1] * y[1] - e2[1]), ei[2] * y[2] - e2[2])
-    t = np.maximum(t, -emin2 * (1 - 1e-12))  # a lower bound of the root
-    for _ in range(iterations):
-        d0, d1, d2 = t + e2[0], t + e2[1], t + e2[2]
-        q0, q1, q2 = ey2[0] / (d0 * d0), ey2[1] / (d1 * d1), ey2[2] / (d2 * d2)
-        f = q0 + q1 + q2 - 1.0
-        fp = -2.0 * (q0 / d0 + q1 / d1 + q2 / d2)
-        step = np.where((f > 0) & (fp < 0), -f / np.where(fp < 0, fp, -1.0), 0.0)
-        t = t + step
-        if not np.any(step > 1e-15 * np.maximum(1.0, np.abs(t))):
-            break
-    x = []
-    with np.errstate(divide="ignore", invalid="ignore"):
-        for i in range(3):
-            den = t + e2[i]
-            x.append(np.where(den > 0, e2[i] * y[i] / den, 0.0))
-    # Degenerate case (a point on the plane of the smallest axis, deep inside): the root sits at the
-    # bound -min e_i^2 and that coordinate comes from the surface equation.
-    m = np.argmin(e, axis=1)
-    deg = (t + emin2) <= 1e-9 * emin2
-    if np.any(deg):
-        for i in range(3):
-            sel = deg & (m[:, None] == i)
-            if np.any(sel):
-                others = sum((x[j] / ei[j]) ** 2 for j in range(3) if j != i)
-                fill = np.broadcast_to(ei[i], sel.shape) * np.sqrt(np.clip(1.0 - others, 0.0, None))
-                x[i] = np.where(sel, fill, x[i])
-    dist = np.sqrt((y[0] - x[0]) ** 2 + (y[1] - x[1]) ** 2 + (y[2] - x[2]) ** 2)
-    inside = (y[0] / ei[0]) ** 2 + (y[1] / ei[1]) ** 2 + (y[2] / ei[2]) ** 2 < 1.0
-    return np.where(inside, -dist, dist)
+#: Scales of the CMA-ES variables (a, gamma', C_v, C_w[, b]): metres, radians, metres, metres, metres.
+PARAM_SCALE = np.array([0.01, 0.05, 0.01, 0.01, 0.01])
 
 
 @dataclass(frozen=True)
@@ -94,7 +54,8 @@ def candidate_ellipsoids(
 ) -> tuple[FloatArray, ...]:
     """Centres (k, 3), rotations (k, 3, 3) and semi-axes (k, 3) for parameter rows (a, gamma', C_v,
     C_w) (k, 4): the initial ellipsoid turned by gamma' about the axis through the nose tip along w,
-    moved by C_v and C_w along the new v and w, with the new a (paper §III-B)."""
+    moved by C_v and C_w along the new v and w, with the new a (paper §III-B); a fifth column is
+    the new b = c."""
     x = np.atleast_2d(np.asarray(params, float))
     nose = np.asarray(nose_tip, float)
     w = initial.w
@@ -109,7 +70,10 @@ def candidate_ellipsoids(
     rots = rot_g @ initial.head2world[None]
     centers = nose + np.einsum("kij,j->ki", rot_g, initial.center - nose)
     centers = centers + x[:, 2:3] * rots[:, :, 1] + x[:, 3:4] * rots[:, :, 2]
-    axes = np.stack([x[:, 0], np.full(len(x), initial.b), np.full(len(x), initial.c)], axis=1)
+    if x.shape[1] > 4:
+        axes = np.stack([x[:, 0], x[:, 4], x[:, 4]], axis=1)
+    else:
+        axes = np.stack([x[:, 0], np.full(len(x), initial.b), np.full(len(x), initial.c)], axis=1)
     return centers, rots, axes
 
 
@@ -119,7 +83,7 @@ def mean_squared_distance(
     """Mean squared distance of ``points`` (n, 3) from each candidate ellipsoid: (k,)."""
     p = np.asarray(points, float)
     local = np.einsum("knj,kji->kni", p[None] - centers[:, None, :], rots)
-    d = batched_ellipsoid_distance(local, axes)
+    d = batch_ellipsoid_signed_distance(local, axes)
     return np.mean(d * d, axis=1)
 
 
@@ -133,10 +97,14 @@ def refine_ellipsoid(
     sigma0: float = 1.0,
     seed: int = 1,
     on_generation: Callable[[int, float], None] | None = None,
+    prior: ProportionPrior | None = None,
+    free_space: FreeSpace | None = None,
 ) -> Refinement:
     """Active-CMA-ES (pycma, ``CMA_active``) on (a, gamma', C_v, C_w), minimising the mean squared
-    distance of ``points`` (the upper-head points) from the ellipsoid (paper §III-B). The variables
-    are scaled by :data:`PARAM_SCALE`; ``sigma0`` is the initial step in those units."""
+    distance of ``points`` (the upper-head points) from the ellipsoid (paper §III-B); with a
+    ``prior`` or ``free_space``, also on b = c, plus the prior's penalty and the squared depths to
+    which the ellipsoid's upper half crosses the free-space rays (each counted like a point). The
+    variables are scaled by :data:`PARAM_SCALE`; ``sigma0`` is the initial step in those units."""
     import cma
 
     p = np.asarray(points, float)
@@ -144,18 +112,30 @@ def refine_ellipsoid(
         raise KnitcapError(f"too few upper-head points to fit the ellipsoid ({len(p)})")
     if generations < 0 or popsize < 2:
         raise KnitcapError("generations must be >= 0 and the population >= 2")
-    x0 = np.array([initial.a, 0.0, 0.0, 0.0])
+    free_b = prior is not None or free_space is not None
+    x0 = np.array([initial.a, 0.0, 0.0, 0.0] + ([initial.b] if free_b else []))
+    n_pts = len(p)
+    scale = PARAM_SCALE[: len(x0)]
+    dim = len(x0)
 
     def evaluate(xs: FloatArray) -> FloatArray:
-        params = x0 + xs * PARAM_SCALE
+        params = x0 + xs * scale
         f = np.full(len(xs), np.inf)
         ok = (params[:, 0] > 0.02) & (params[:, 0] < 0.5) & (np.abs(params[:, 1]) < math.pi / 2)
+        if dim > 4:
+            ok &= (params[:, 4] > 0.02) & (params[:, 4] < 0.5)
         if np.any(ok):
-            f[ok] = mean_squared_distance(p, *candidate_ellipsoids(initial, nose_tip, params[ok]))
+            cand = candidate_ellipsoids(initial, nose_tip, params[ok])
+            f[ok] = mean_squared_distance(p, *cand)
+            if prior is not None:
+                f[ok] += prior.penalty(params[ok, 0], params[ok, 4])
+            if free_space is not None and len(free_space):
+                depth = free_space.penetration(*cand)
+                f[ok] += np.sum(depth * depth, axis=1) / n_pts
         return f
 
-    f0 = float(evaluate(np.zeros((1, 4)))[0])
-    best_x = np.zeros(4)
+    f0 = float(evaluate(np.zeros((1, dim)))[0])
+    best_x = np.zeros(dim)
     best_f = f0
     history = [math.sqrt(f0)]
     evaluations = 1
@@ -172,7 +152,7 @@ def refine_ellipsoid(
             "tolstagnation": 10**9,
             "tolflatfitness": 10**9,
         }
-        es = cma.CMAEvolutionStrategy(np.zeros(4), sigma0, opts)
+        es = cma.CMAEvolutionStrategy(np.zeros(dim), sigma0, opts)
         for gen in range(generations):
             xs = np.asarray(es.ask())
             f = evaluate(xs)
@@ -186,7 +166,7 @@ def refine_ellipsoid(
             history.append(math.sqrt(best_f))
             if on_generation is not None:
                 on_generation(gen + 1, math.sqrt(best_f))
-    params = x0 + best_x * PARAM_SCALE
+    params = x0 + best_x * scale
     c, r, a = candidate_ellipsoids(initial, nose_tip, params[None])
     ell = Ellipsoid.from_rotation(c[0], r[0], a[0])
     return Refinement(ellipsoid=ell, params=params, rmsd_history=np.asarray(history), evaluations=evaluations)
