@@ -112,6 +112,60 @@ def test_causes_follow_the_delay_density_and_bounds_stop_at_the_envelope() -> No
     assert f_high == pytest.approx(0.1 * 1.15 - 0.9 * PI)
 
 
+def test_the_band_objective_keeps_close_to_the_tight_bounds() -> None:
+    """``band`` (failure_lp): the reference is the bound where a record lifts it, E elsewhere, and
+    its path is the best for that worst case: no worse than the ``hug`` path, which pays for the
+    loose rows (E - trust) and rises over the tight ones."""
+    from knitcap.learn.surrogates.failure_lp import lowest_safe_path
+
+    m = _model()
+    m.add(_flat(1.2), "failed", PI, 0.0)
+    m.add(np.array([1.15, 1.1, 0.95, 0.95, 1.1, 1.15]), "failed", 2.0, 0.0)
+    lb, ref = m.bounds()
+    env, d = m.filled(), m.params.trust
+    tight = lb > env - d + 1e-12
+    assert tight.any() and (~tight).any()
+    assert np.allclose(ref[tight], lb[tight]) and np.allclose(ref[~tight], env[~tight])
+    assert np.array_equal(lb, m.lower_bounds())
+
+    def worst(x: np.ndarray) -> float:
+        return float(np.max(m.path(x)[0] - ref))
+
+    band = lowest_safe_path(m, objective="band")
+    hug = lowest_safe_path(m, objective="hug")
+    assert np.all(m.path(band)[0] >= lb - 1e-7) and np.all(m.path(hug)[0] >= lb - 1e-7)
+    assert worst(band) <= worst(hug) + 1e-7
+    # the brute-force check of optimality: no random feasible point of the box does better
+    rng = np.random.default_rng(0)
+    cands = np.clip(band + rng.normal(0.0, 0.05, (4000, 6)), 0.0, PHI_MAX)
+    paths = m.path(cands)
+    ok = np.all(paths >= lb - 1e-9, axis=1)
+    score = np.max(paths - ref, axis=1) + 0.05 * (cands @ m.basis.mean(axis=0))
+    assert ok.any() and score[ok].min() >= worst(band) + 0.05 * float(band @ m.basis.mean(axis=0)) - 1e-7
+
+
+def test_the_release_tail_fills_the_unknown_stretch_with_weak_claims() -> None:
+    """``tail = release``: where no claim shows a path safe (the end, after failures at the
+    release), E is filled at the lowest failure at the release there, not held at the last known
+    height; the causes do not change."""
+    low_tail = np.array([1.2, 1.2, 1.2, 1.0, 0.7, 0.6])
+    hold, release = _model(tail="hold"), _model(tail="release")
+    for m in (hold, release):
+        m.add(_flat(1.2), "failed", PI, 0.0)
+        m.add(low_tail, "failed", PI, 0.0)
+        m.add(_flat(0.9), "failed", 1.5, 0.0)
+        m.refresh()
+    unknown = ~np.isfinite(release.envelope)
+    assert unknown.any() and np.array_equal(unknown, ~np.isfinite(hold.envelope))
+    last = release.envelope[np.isfinite(release.envelope)][-1]
+    np.testing.assert_allclose(hold.filled()[unknown], last)
+    np.testing.assert_allclose(release.filled()[unknown], release.path(low_tail)[0][unknown])
+    assert np.all(release.filled() <= hold.filled() + 1e-12)
+    assert hold.cause.keys() == release.cause.keys()
+    for j in hold.cause:
+        assert all(np.array_equal(a, b) for a, b in zip(hold.cause[j], release.cause[j], strict=True))
+
+
 def test_records_replay_to_the_same_state() -> None:
     rng = np.random.default_rng(2)
     m = _model()

@@ -285,9 +285,20 @@ class FailureSettings(Settings):
             "failure_objective",
             str,
             "hug",
-            "delay attribution: the injected path keeps closest to its bounds (hug) or has the least "
-            "phi_mean (mean, issue 9's)",
-            choices=("hug", "mean"),
+            "delay attribution: the injected path keeps closest to its bounds (hug), to the bounds "
+            "where failure records set them and to the safe envelope elsewhere (band), or has the "
+            "least phi_mean (mean, issue 9's)",
+            choices=("hug", "band", "mean"),
+        )
+    )
+    tail: str = param(
+        Param(
+            "failure_tail",
+            str,
+            "hold",
+            "delay attribution: the last stretch no claim shows safe has its envelope held at the last "
+            "known height (hold) or at the lowest failure at the release there (release)",
+            choices=("hold", "release"),
         )
     )
     batches: int = param(

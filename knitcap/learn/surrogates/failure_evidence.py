@@ -28,7 +28,13 @@ session most rollouts fail, so a reported success is the likelier lie), the late
 the earlier one. What remains is consistent.
 
 **Envelope.** E(theta), the lowest height of the credible safe claims; where nothing is known
-safe (a last stretch) it is held at the last known height (:meth:`filled`).
+safe (a last stretch) it is filled by :meth:`filled` as ``tail`` says: ``hold``, held at the last
+known height; ``release``, at the lowest height of the failures at the release over that stretch
+(where there is one; held elsewhere). Those are *weak* claims: a failure at the release went
+below the edge there only if it entered late, and otherwise was too high somewhere, so a path no
+higher over that stretch is the likelier way into the success region. They shape the trust
+distance and the bounds' cap, never the causes, so where the weak claim was wrong (a late entry)
+the failures it leads to bind as usual.
 
 **Attribution.** The delay posterior (:class:`~.failure_delay.DelayPosterior`) is updated from the
 credible failure records (each record's delay bound against the robust envelope of the successes
@@ -100,6 +106,7 @@ class EvidenceModel:
     def _empty_state(self) -> None:
         g = self.params.grid
         self.envelope = np.full(g, np.inf)
+        self.weak = np.full(g, np.inf)
         self.credible = np.zeros(0, dtype=bool)
         self.lo = np.zeros(0, dtype=int)
         self.hi = np.zeros(0, dtype=int)
@@ -192,6 +199,10 @@ class EvidenceModel:
             w = slice(lo[j], hi[j] + 1)
             if not np.any(paths[j, w] < env[w]):
                 credible[j] = False
+        weak = np.full(grid, np.inf)
+        for i in np.nonzero(~success & ~early & (span < grid))[0]:
+            np.minimum(weak[span[i] :], paths[i, span[i] :], out=weak[span[i] :])
+        self.weak = weak
         self.envelope, self.credible, self.lo, self.hi = env, credible, lo, hi
         self._early, self._success, self._paths = early, success, paths
         self.cause = {}
@@ -264,11 +275,14 @@ class EvidenceModel:
 
     # -- what the strategy uses ----------------------------------------------------------------------
     def filled(self) -> FloatArray | None:
-        """E with its unknown stretches held at the nearest known height (None before anything is
-        known safe)."""
+        """E with its unknown stretches filled as ``tail`` says (module docstring), else held at
+        the nearest known height (None before anything is known safe)."""
         self.refresh()
         env = self.envelope
         known = np.isfinite(env)
+        if self.params.tail == "release" and known.any():
+            env = np.where(known, env, self.weak)
+            known = np.isfinite(env)
         if not known.any():
             return None
         if known.all():
@@ -316,6 +330,16 @@ class EvidenceModel:
     ) -> FloatArray:
         """The height an injected path must keep at each grid theta (module docstring; -inf where
         nothing applies); record ``skip`` is left out."""
+        return self.bounds(margin, trust, skip)[0]
+
+    def bounds(
+        self, margin: float | None = None, trust: float | None = None, skip: int = -1
+    ) -> tuple[FloatArray, FloatArray]:
+        """(lower bounds, reference heights) at each grid theta: the lower bounds of
+        :meth:`lower_bounds`, and the height the ``band`` objective of :mod:`.failure_lp` keeps
+        close to: the bound where a failure record lifts it above E - trust, E elsewhere (where
+        only the trust distance bounds a path from below, a path near E is the one known to be
+        safe, not one near E - trust); record ``skip`` is left out."""
         self.refresh()
         m = self.params.margin if margin is None else float(margin)
         d = self.params.trust if trust is None else float(trust)
@@ -331,7 +355,8 @@ class EvidenceModel:
             if env is not None:
                 limit = np.minimum(limit, failed + share * (env[idx] - failed))
             lb[idx] = np.maximum(lb[idx], limit)
-        return np.minimum(lb, PHI_MAX)
+        ref = lb.copy() if env is None else np.where(lb > env - d, lb, env)
+        return np.minimum(lb, PHI_MAX), np.minimum(ref, PHI_MAX)
 
     def most_binding(self, trust: float | None = None) -> int:
         """The credible record that lifts the injection's bound most above the envelope's own
