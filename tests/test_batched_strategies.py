@@ -21,6 +21,11 @@ from knitcap.worlds.toy_batched import BatchedToy
 WORLD = ToyWorld(replace(ToyGeometry.load(), sigma_delay=0.0))  # no randomness but the samples
 ARRAYS = BatchedToy(WORLD)
 GENERATIONS = 6
+DELAYED = ToyWorld(replace(ToyGeometry.load(), sigma_delay=math.pi / 4))
+"""A delay (the same draw for every rollout: seed 0), so that failures at the release leave the end of
+the envelope unknown and the release tail changes what is rolled out."""
+Z0 = float(np.random.default_rng(0).standard_normal())
+"""The standard normal behind the delay of a rollout with seed 0 (the batched toy takes it as z)."""
 
 
 class Normals:
@@ -35,7 +40,9 @@ class Normals:
         return self.rng.standard_normal((m, n))
 
 
-def pycma_session(spec: SurrogateSpec, seed: int) -> tuple[list[np.ndarray], np.ndarray]:
+def pycma_session(
+    spec: SurrogateSpec, seed: int, world: ToyWorld = WORLD
+) -> tuple[list[np.ndarray], np.ndarray]:
     cfg = SessionConfig(seed=seed, surrogate=spec)
     normals = Normals(seed, cfg.n_controls)
     opt = ActiveCMA(cfg.initial_mean(), cfg.sigma0, seed=1, options={"randn": normals.randn})
@@ -46,7 +53,7 @@ def pycma_session(spec: SurrogateSpec, seed: int) -> tuple[list[np.ndarray], np.
         xs = next(coro)
         while True:
             rolled.append(np.stack(xs))
-            outs = WORLD.rollout_batch([Policy(x) for x in xs], [0] * len(xs))
+            outs = world.rollout_batch([Policy(x) for x in xs], [0] * len(xs))
             sur.observe_outcomes(xs, outs)
             try:
                 xs = coro.send([objective(o, cfg.c_contact) for o in outs])
@@ -56,8 +63,11 @@ def pycma_session(spec: SurrogateSpec, seed: int) -> tuple[list[np.ndarray], np.
     return rolled, opt.mean_in_box()
 
 
-def batched_session(spec: SurrogateSpec, seed: int) -> tuple[list[np.ndarray], np.ndarray]:
+def batched_session(
+    spec: SurrogateSpec, seed: int, world: ToyWorld = WORLD
+) -> tuple[list[np.ndarray], np.ndarray]:
     cfg = SessionConfig(seed=seed, surrogate=spec)
+    arrays = ARRAYS if world is WORLD else BatchedToy(world)
     n = cfg.n_controls
     normals = Normals(seed, n)
     opt = BatchedCMA(cma_constants(n, None, cfg.sigma0), cfg.initial_mean()[None, :])
@@ -65,7 +75,7 @@ def batched_session(spec: SurrogateSpec, seed: int) -> tuple[list[np.ndarray], n
     rolled: list[np.ndarray] = []
 
     def evaluate(points: np.ndarray) -> Evaluation:
-        label, tf, pm = ARRAYS.outcomes(points, np.zeros(points.shape[:2]))
+        label, tf, pm = arrays.outcomes(points, np.full(points.shape[:2], Z0))
         f = objective_arrays(label, tf, pm, cfg.c_contact)
         archive.add(points, f, label, tf)
         rolled.append(points[0].copy())
@@ -90,6 +100,14 @@ SPECS = {
     "failure-structure without injection, 3 batches": SurrogateSpec.of(
         "failure-structure", failure_inject=0, failure_exploit=0, failure_ladder=0, failure_batches=3
     ),
+    "failure-structure without injection, 3 batches, the release tail": SurrogateSpec.of(
+        "failure-structure",
+        failure_inject=0,
+        failure_exploit=0,
+        failure_ladder=0,
+        failure_batches=3,
+        failure_tail="release",
+    ),
     "failure-structure without injection, issue 9's rules": SurrogateSpec.of(
         "failure-structure", failure_inject=0, failure_attribution="local"
     ),
@@ -100,8 +118,9 @@ SPECS = {
 @pytest.mark.parametrize("seed", [3, 8])
 def test_batched_step_mirrors_the_strategy(name: str, seed: int) -> None:
     spec = SPECS[name]
-    ref_rolled, ref_mean = pycma_session(spec, seed)
-    got_rolled, got_mean = batched_session(spec, seed)
+    world = DELAYED if "tail" in name else WORLD
+    ref_rolled, ref_mean = pycma_session(spec, seed, world)
+    got_rolled, got_mean = batched_session(spec, seed, world)
     assert len(got_rolled) == len(ref_rolled)
     for a, b in zip(got_rolled, ref_rolled, strict=True):
         np.testing.assert_allclose(a, b, rtol=0, atol=1e-9)
