@@ -146,8 +146,8 @@ def test_the_band_objective_keeps_close_to_the_tight_bounds() -> None:
 
 def test_the_release_tail_fills_the_unknown_stretch_with_weak_claims() -> None:
     """``tail = release``: where no claim shows a path safe (the end, after failures at the
-    release), E is filled at the lowest failure at the release there, not held at the last known
-    height; the causes do not change."""
+    release), E is filled at the lowest failure at the release there, up to pi - the delay's
+    median, not held at the last known height; the causes do not change."""
     low_tail = np.array([1.2, 1.2, 1.2, 1.0, 0.7, 0.6])
     hold, release = _model(tail="hold"), _model(tail="release")
     for m in (hold, release):
@@ -159,7 +159,12 @@ def test_the_release_tail_fills_the_unknown_stretch_with_weak_claims() -> None:
     assert unknown.any() and np.array_equal(unknown, ~np.isfinite(hold.envelope))
     last = release.envelope[np.isfinite(release.envelope)][-1]
     np.testing.assert_allclose(hold.filled()[unknown], last)
-    np.testing.assert_allclose(release.filled()[unknown], release.path(low_tail)[0][unknown])
+    cut = math.floor((PI - max(0.05, release.delay.quantile(0.5))) / release.dtheta + 1e-9)
+    weak = unknown & (np.arange(release.theta.size) < cut)
+    assert weak.any() and (unknown & ~weak).any()
+    np.testing.assert_allclose(release.filled()[weak], release.path(low_tail)[0][weak])
+    # closer to pi than the delay's median, a late entry is likely: held at the last weak height
+    np.testing.assert_allclose(release.filled()[unknown & ~weak], release.filled()[weak][-1])
     assert np.all(release.filled() <= hold.filled() + 1e-12)
     assert hold.cause.keys() == release.cause.keys()
     for j in hold.cause:

@@ -301,6 +301,18 @@ class FailureSettings(Settings):
             choices=("hold", "release"),
         )
     )
+    tail_mass: float = param(
+        Param(
+            "failure_tail_mass",
+            float,
+            0.5,
+            "delay attribution, release tail: the failures at the release fill the envelope up to pi "
+            "minus this quantile of the delay",
+            0.0,
+            1.0,
+            high_open=True,
+        )
+    )
     batches: int = param(
         Param(
             "failure_batches",

@@ -29,12 +29,14 @@ the earlier one. What remains is consistent.
 
 **Envelope.** E(theta), the lowest height of the credible safe claims; where nothing is known
 safe (a last stretch) it is filled by :meth:`filled` as ``tail`` says: ``hold``, held at the last
-known height; ``release``, at the lowest height of the failures at the release over that stretch
-(where there is one; held elsewhere). Those are *weak* claims: a failure at the release went
-below the edge there only if it entered late, and otherwise was too high somewhere, so a path no
-higher over that stretch is the likelier way into the success region. They shape the trust
-distance and the bounds' cap, never the causes, so where the weak claim was wrong (a late entry)
-the failures it leads to bind as usual.
+known height; ``release``, at the lowest height of the failures at the release over that stretch,
+up to pi - the ``tail_mass`` quantile of the delay (held beyond). Those are *weak* claims: a
+failure at the release went below the edge there only if it entered late, and otherwise was too
+high somewhere, so a path no higher over that stretch is the likelier way into the success
+region; closer to pi than the delay's ``tail_mass`` quantile, a path below the edge mostly
+reports at the release, and the claim is not made. Weak claims shape the trust distance and the
+bounds' cap, never the causes, so where one was wrong (a late entry) the failures it leads to
+bind as usual.
 
 **Attribution.** The delay posterior (:class:`~.failure_delay.DelayPosterior`) is updated from the
 credible failure records (each record's delay bound against the robust envelope of the successes
@@ -200,8 +202,12 @@ class EvidenceModel:
             if not np.any(paths[j, w] < env[w]):
                 credible[j] = False
         weak = np.full(grid, np.inf)
-        for i in np.nonzero(~success & ~early & (span < grid))[0]:
-            np.minimum(weak[span[i] :], paths[i, span[i] :], out=weak[span[i] :])
+        cut = max(
+            0,
+            math.floor((THETA_MAX - max(_WINDOW_MIN, self.delay.quantile(p.tail_mass))) / self.dtheta + 1e-9),
+        )
+        for i in np.nonzero(~success & ~early & (span < cut))[0]:
+            np.minimum(weak[span[i] : cut], paths[i, span[i] : cut], out=weak[span[i] : cut])
         self.weak = weak
         self.envelope, self.credible, self.lo, self.hi = env, credible, lo, hi
         self._early, self._success, self._paths = early, success, paths
