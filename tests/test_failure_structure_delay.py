@@ -154,6 +154,7 @@ def test_the_release_tail_fills_the_unknown_stretch_with_weak_claims() -> None:
         m.add(_flat(1.2), "failed", PI, 0.0)
         m.add(low_tail, "failed", PI, 0.0)
         m.add(_flat(0.9), "failed", 1.5, 0.0)
+        m.add(_flat(1.1), "failed", 2.9, 0.0)  # a cause in the unknown stretch, above the weak claim
         m.refresh()
     unknown = ~np.isfinite(release.envelope)
     assert unknown.any() and np.array_equal(unknown, ~np.isfinite(hold.envelope))
@@ -166,7 +167,10 @@ def test_the_release_tail_fills_the_unknown_stretch_with_weak_claims() -> None:
     # closer to pi than the delay's median, a late entry is likely: held at the last weak height
     np.testing.assert_allclose(release.filled()[unknown & ~weak], release.filled()[weak][-1])
     assert np.all(release.filled() <= hold.filled() + 1e-12)
-    assert hold.cause.keys() == release.cause.keys()
+    # no record's bound rises above a weak claim (with hold, halfway up to the held height does)
+    assert np.all(release.lower_bounds() <= release.filled() + 1e-12)
+    assert np.any(hold.lower_bounds()[unknown] > release.filled()[unknown] + 1e-3)
+    assert hold.cause.keys() == release.cause.keys() and 3 in release.cause
     for j in hold.cause:
         assert all(np.array_equal(a, b) for a, b in zip(hold.cause[j], release.cause[j], strict=True))
 

@@ -160,8 +160,8 @@ def plot_family_gallery(worlds: Sequence[Any], path: Path, title: str) -> None:
         p = w.parameters
         noise = f"noise {100 * p['label_noise']:.0f} %"
         ceiling = ", ceiling" if p["second_mode"] else ""
-        title = f"#{p['world']}: h {p['half_width']:.3f}, σ_d {p['sigma_delay']:.2f}, {noise}{ceiling}"
-        ax.set_title(title, fontsize=7)
+        head = f"#{p['world']}: h {p['half_width']:.3f}, σ_d {p['sigma_delay']:.2f}"
+        ax.set_title(f"{head}, {noise}{ceiling}", fontsize=7)
         ax.set_xlim(0, math.pi)
         ax.set_ylim(0, math.pi / 2)
         ax.tick_params(labelsize=6)

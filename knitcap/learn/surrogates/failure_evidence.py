@@ -36,7 +36,8 @@ high somewhere, so a path no higher over that stretch is the likelier way into t
 region; closer to pi than the delay's ``tail_mass`` quantile, a path below the edge mostly
 reports at the release, and the claim is not made. Weak claims shape the trust distance and the
 bounds' cap, never the causes, so where one was wrong (a late entry) the failures it leads to
-bind as usual.
+bind as usual; with them, no record's bound rises above the filled E (in the unknown stretch a
+failed path may lie above a weak claim, and halfway from it to E would be above E).
 
 **Attribution.** The delay posterior (:class:`~.failure_delay.DelayPosterior`) is updated from the
 credible failure records (each record's delay bound against the robust envelope of the successes
@@ -352,6 +353,7 @@ class EvidenceModel:
         env = self.filled()
         lb = np.full(self.params.grid, -np.inf) if env is None else env - d
         share = self.params.bound_share
+        weak_cap = self.params.tail == "release"
         for j, (sel, _w, binds) in self.cause.items():
             if j == skip:
                 continue
@@ -360,6 +362,8 @@ class EvidenceModel:
             limit = failed + m
             if env is not None:
                 limit = np.minimum(limit, failed + share * (env[idx] - failed))
+                if weak_cap:  # where E is a weak claim, a failed path above it does not lift E
+                    limit = np.minimum(limit, env[idx])
             lb[idx] = np.maximum(lb[idx], limit)
         ref = lb.copy() if env is None else np.where(lb > env - d, lb, env)
         return np.minimum(lb, PHI_MAX), np.minimum(ref, PHI_MAX)
