@@ -284,7 +284,7 @@ class FailureSettings(Settings):
         Param(
             "failure_objective",
             str,
-            "hug",
+            "band",
             "delay attribution: the injected path keeps closest to its bounds (hug), to the bounds "
             "where failure records set them and to the safe envelope elsewhere (band), or has the "
             "least phi_mean (mean, issue 9's)",
@@ -295,7 +295,7 @@ class FailureSettings(Settings):
         Param(
             "failure_tail",
             str,
-            "hold",
+            "release",
             "delay attribution: the last stretch no claim shows safe has its envelope held at the last "
             "known height (hold) or at the lowest failure at the release there (release)",
             choices=("hold", "release"),
@@ -317,7 +317,7 @@ class FailureSettings(Settings):
         Param(
             "failure_batches",
             int,
-            1,
+            3,
             "delay attribution: batches a generation is rolled out in, each planned from the ones before",
             1,
             LAMBDA_MAX,
