@@ -46,6 +46,13 @@ def test_one_row_a_session_with_the_world_and_paired_seeds(study: Path) -> None:
             for r in (a, b):
                 assert (r["rollouts_to_solve"] == "") == (r["solved"] == "0")
                 assert 9 <= int(r["rollouts"]) <= 300
+    # what the study is for: the failure-structure learner (its defaults) solves these sessions
+    # within 150 real rollouts, and never later than the paper's method on the same seed
+    for w in WORLDS:
+        for i in range(2):
+            mine, ref = by[("failure", w, i)], by[("paper", w, i)]
+            assert mine["solved"] == "1" and int(mine["rollouts"]) <= 150
+            assert ref["solved"] == "0" or int(mine["rollouts"]) <= int(ref["rollouts"])
     from knitcap.worlds.toy_family import draw_geometry
 
     m = draw_geometry("tuning", 1)
