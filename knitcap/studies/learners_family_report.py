@@ -13,8 +13,9 @@
 * **Targets** of issue 16 (:data:`TARGETS`), each met or not with its numbers.
 
 Figures: the solved fraction against real rollouts per learner (all worlds; the low-delay,
-low-noise region; the rest; each override condition) and the median against the delay and the
-label noise per learner.
+low-noise region; the rest; each override condition), the median against the delay and the
+label noise per learner, and the first :data:`GALLERY` worlds of the study (their band, ceiling
+and deepest 6-point path).
 """
 
 from __future__ import annotations
@@ -357,6 +358,10 @@ def report(rows: Sequence[Row], budget: int = BUDGET) -> tuple[str, dict[str, An
     return "\n".join(lines) + "\n", data
 
 
+GALLERY = 18
+"""How many worlds (the first of the study) the worlds figure shows."""
+
+
 def write_report(out: Path, family: str, figures: Path | None = None, budget: int = BUDGET) -> list[Path]:
     """``summary-<family>.md``, ``summary-<family>.json`` and the figures from ``out/sessions.csv``."""
     from knitcap.studies.learner_plots import plot_curves, plot_medians
@@ -421,4 +426,13 @@ def write_report(out: Path, family: str, figures: Path | None = None, budget: in
         median_png = fig_dir / f"learners-family-{family}-median.png"
         plot_medians(panels, median_png, f"toy family '{family}': median rollouts to solve (95 % CI)", budget)
         paths.append(median_png)
+    if rows:
+        from knitcap.studies.learner_plots import plot_family_gallery
+        from knitcap.studies.learners_family import make_family_world
+
+        first = sorted({int(r["world"]) for r in rows})[:GALLERY]
+        gallery_png = fig_dir / f"learners-family-{family}-worlds.png"
+        worlds = [make_family_world(family, w) for w in first]
+        plot_family_gallery(worlds, gallery_png, f"toy family '{family}': its first {len(first)} worlds")
+        paths.append(gallery_png)
     return paths
