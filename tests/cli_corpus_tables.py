@@ -47,6 +47,16 @@ BASES: dict[str, tuple[tuple[str, ...], tuple[str, ...], str | None]] = {
         "fig8 sessions",
     ),
     "study toy-surrogates": (("--out", "ts/ts", "--sessions", "2", "--surrogates", "none"), (), None),
+    "study learners": (
+        ("--out", "lf", "--worlds", "1", "--sessions", "1", "--learners", "paper", "--max-rollouts", "9"),
+        (),
+        None,
+    ),
+    "study learners-toy": (
+        ("--out", "lt", "--figures", "lt", "--headline", "2", "--robustness", "2", "--workers", "1"),
+        (),
+        None,
+    ),
     "console": (
         ("--db", "c.sqlite", "--driver", "sim", "--sim-world", "toy", "--port", "{port}"),
         (),
