@@ -128,3 +128,39 @@ def test_a_scan_with_a_smoothed_face_and_hair_is_fitted(head_scan_path):
     assert rec["nose_error_mm"] < 10.0 and rec["heading_error_deg"] < 5.0
     away = run_population_trial(subj, Placement(1, 150.0, 0.0, 0.0, 8, True), "kinect1")
     assert away["refused"] and "turned away" in away["reason"]
+
+
+def test_a_cold_and_a_warm_cache_give_the_same_numbers_and_a_torn_entry_is_recomputed(tmp_path):
+    import dataclasses
+
+    settings = PopulationSettings(
+        population="tuning",
+        mannequins=1,
+        scans=0,
+        placements=1,
+        away=0,
+        sensors=("kinect2",),
+        generations=3,
+        workers=1,
+        cache_dir=str(tmp_path / "cache"),
+    )
+    cold = run_population(settings)
+    assert cold["cache"]["hits"] == 0 and cold["cache"]["misses"] == 2  # the head and its frame
+    entries = sorted((tmp_path / "cache").rglob("*.npz"))
+    assert len(entries) == 2
+    warm = run_population(settings)
+    assert warm["cache"]["hits"] == 2 and warm["cache"]["misses"] == 0
+    fresh = run_population(dataclasses.replace(settings, cache_dir=None))
+    for entry in entries:  # torn as by a kill mid-write of a non-atomic writer
+        entry.write_bytes(entry.read_bytes()[: entry.stat().st_size // 2])
+    torn = run_population(settings)
+    assert torn["cache"]["hits"] == 0 and torn["cache"]["misses"] == 2
+    again = run_population(settings)
+    assert again["cache"]["hits"] == 2
+
+    def numbers(result):  # every field but the CPU time
+        return [{k: v for k, v in r.items() if k != "cpu_s"} for r in result["rows"]]
+
+    for other in (warm, fresh, torn, again):  # bit-identical records
+        assert numbers(other) == numbers(cold)
+        assert other["subjects"] == cold["subjects"]

@@ -48,6 +48,14 @@ def study_head_fit_cmd(
     back: str = typer.Option(
         "silhouette", "--back", help="The unseen back: silhouette (default) | prior | both | paper."
     ),
+    cache: Path | None = typer.Option(
+        None,
+        "--cache",
+        help="Population: folder of cached heads and frames (default: $XDG_CACHE_HOME/knitcap/head-fit).",
+    ),
+    no_cache: bool = typer.Option(
+        False, "--no-cache", help="Population: compute every head and frame afresh."
+    ),
 ) -> None:
     """The head-fit experiments: paper §VII-A (10 placements of the mannequin and the scan), or the
     labelled population of heads, placements and sensors with the targets of issue 14."""
@@ -100,8 +108,7 @@ def study_head_fit_cmd(
         for f in result.files:
             print(f"wrote {f}")
         return
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-
+    from knitcap.studies.head_fit.cache import default_cache_dir
     from knitcap.studies.head_fit.study import PopulationSettings, run_population, write_calibration
 
     names = tuple(s for s in sensors.replace(" ", "").split(",") if s)
@@ -123,25 +130,13 @@ def study_head_fit_cmd(
         frames=frames,
         workers=workers,
         scan_path=None if scan_path is None else str(scan_path),
+        cache_dir=None if no_cache else str(cache or default_cache_dir()),
         fit_options={"max_points": max_points, **back_opts},
     )
     if settings.placements + settings.away == 0:
         raise KnitcapError("--placements and --away are both 0: there is nothing to fit")
     folder = out or Path("out/head-fit-calibration" if calibrate else "out/head-fit-population")
-    with Progress(
-        TextColumn("head-fit heads"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeElapsedColumn(),
-        console=None,
-        transient=False,
-    ) as bar:
-        task = bar.add_task("heads", total=None)
-        result = run_population(
-            settings,
-            mode="calibrate" if calibrate else "fit",
-            progress=lambda k, n: bar.update(task, completed=k, total=n),
-        )
+    result = run_population(settings, mode="calibrate" if calibrate else "fit", progress=True)
     if calibrate:
         path = write_calibration(result, folder, install=install)
         print(f"wrote {path}" + (" (and installed it as the packaged face model)" if install else ""))

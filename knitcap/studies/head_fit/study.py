@@ -13,7 +13,6 @@ import platform
 import shlex
 import sys
 import time
-from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -38,6 +37,7 @@ class PopulationSettings:
     frames: int = 1
     workers: int = 2
     scan_path: str | None = None
+    cache_dir: str | None = None
     fit_options: dict[str, Any] = field(default_factory=dict)
 
 
@@ -49,18 +49,21 @@ def specs_of(s: PopulationSettings) -> list[MannequinSpec | ScanSpec]:
     return out
 
 
-def _head_task(
-    spec: MannequinSpec | ScanSpec, index: int, s: PopulationSettings, mode: str
-) -> dict[str, Any]:
+def _head_task(task: tuple[MannequinSpec | ScanSpec, int, PopulationSettings, str]) -> dict[str, Any]:
+    """One head: its mesh and truth, then every placement rendered by every sensor and fitted
+    (``mode`` "fit") or its face candidates labelled ("calibrate")."""
+    from knitcap.studies.head_fit.cache import StudyCache
     from knitcap.studies.head_fit.trials import face_candidate_rows, run_population_trial
 
+    spec, index, s, mode = task
     c0 = time.process_time()
-    subject = build_subject(spec, s.scan_path, seed=index)
+    cache = StudyCache(s.cache_dir)
+    subject = build_subject(spec, s.scan_path, seed=index, cache=cache)
     rows: list[dict[str, Any]] = []
     for pl in placements(index, s.placements, s.away, s.seed, s.population):
         for sensor in s.sensors:
             if mode == "calibrate":
-                rows += face_candidate_rows(subject, pl, sensor)
+                rows += face_candidate_rows(subject, pl, sensor, cache=cache)
             else:
                 rows.append(
                     run_population_trial(
@@ -70,16 +73,24 @@ def _head_task(
                         frames=s.frames,
                         generations=s.generations,
                         fit_options=s.fit_options,
+                        cache=cache,
                     )
                 )
-    return {"subject": subject.describe(), "rows": rows, "cpu_s": time.process_time() - c0}
+    return {
+        "subject": subject.describe(),
+        "rows": rows,
+        "cpu_s": time.process_time() - c0,
+        "cache": {"hits": cache.hits, "misses": cache.misses},
+    }
 
 
 def run_population(
-    settings: PopulationSettings, *, mode: str = "fit", progress: Callable[[int, int], None] | None = None
+    settings: PopulationSettings, *, mode: str = "fit", progress: bool = False
 ) -> dict[str, Any]:
-    """Run every head of ``settings`` (``mode`` "fit": trials; "calibrate": face-candidate rows)."""
-    from joblib import Parallel, delayed
+    """Run every head of ``settings`` (``mode`` "fit": trials; "calibrate": face-candidate rows) on
+    ``settings.workers`` local processes (:func:`knitcap.studies.runner.run_tasks`), with a
+    progress bar when ``progress``."""
+    from knitcap.studies.runner import run_tasks
 
     if settings.population not in ("tuning", "report"):
         raise KnitcapError(f"population must be tuning or report, got {settings.population!r}")
@@ -87,21 +98,27 @@ def run_population(
     if not specs:
         raise KnitcapError("the population has no heads (give --mannequins or --scans > 0)")
     t0, c0 = time.perf_counter(), time.process_time()
-    results = []
-    jobs = (delayed(_head_task)(spec, i, settings, mode) for i, spec in enumerate(specs))
-    par = Parallel(n_jobs=max(1, settings.workers), return_as="generator_unordered")
-    for k, res in enumerate(par(jobs)):
-        results.append(res)
-        if progress is not None:
-            progress(k + 1, len(specs))
-    order = {spec.name: i for i, spec in enumerate(specs)}
-    results.sort(key=lambda r: order[r["subject"]["name"]])
+    results: dict[str, dict[str, Any]] = {}
+    tasks = [(spec, i, settings, mode) for i, spec in enumerate(specs)]
+    run_tasks(
+        _head_task,
+        tasks,
+        lambda task, res: results.__setitem__(task[0].name, res),
+        workers=settings.workers,
+        progress="head-fit heads" if progress else None,
+    )
+    ordered = [results[spec.name] for spec in specs]
     return {
         "settings": asdict(settings),
-        "subjects": [r["subject"] for r in results],
-        "rows": [row for r in results for row in r["rows"]],
+        "subjects": [r["subject"] for r in ordered],
+        "rows": [row for r in ordered for row in r["rows"]],
         "wall_s": time.perf_counter() - t0,
-        "cpu_s": sum(r["cpu_s"] for r in results) + (time.process_time() - c0),
+        "cpu_s": sum(r["cpu_s"] for r in ordered) + (time.process_time() - c0),
+        "cache": {
+            "dir": settings.cache_dir,
+            "hits": sum(r["cache"]["hits"] for r in ordered),
+            "misses": sum(r["cache"]["misses"] for r in ordered),
+        },
         "machine": {
             "cpus": os.cpu_count(),
             "python": platform.python_version(),

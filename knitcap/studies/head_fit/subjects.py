@@ -20,14 +20,28 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from knitcap.errors import KnitcapError
 from knitcap.geometry.ellipsoid import Ellipsoid
+from knitcap.studies.head_fit.cache import StudyCache, file_digest, spec_key
 
 FloatArray = NDArray[np.float64]
+#: The arrays a cached subject holds.
+SUBJECT_ARRAYS = (
+    "vertices",
+    "faces",
+    "upper",
+    "nose_tip",
+    "best_center",
+    "best_rot",
+    "best_axes",
+    "best_rmsd",
+)
 TRUTH_SAMPLES = 6000
 UPPER_CUT = 0.03
 """The truth surface starts this far above the nose tip (m)."""
@@ -75,6 +89,7 @@ class Subject:
     nose_tip: FloatArray
     best: Ellipsoid
     best_rmsd: float
+    key: str = ""
 
     @property
     def name(self) -> str:
@@ -188,11 +203,53 @@ def scan_subject(spec: ScanSpec, path: Any, seed: int = 0) -> Subject:
     return Subject(spec, trimesh.util.concatenate([deformed, table]), upper, nose, best, rmsd)
 
 
-def build_subject(spec: MannequinSpec | ScanSpec, scan_path: Any, seed: int = 0) -> Subject:
-    """The subject of a spec (a scan spec needs ``scan_path``)."""
+def build_subject(
+    spec: MannequinSpec | ScanSpec, scan_path: Any, seed: int = 0, cache: StudyCache | None = None
+) -> Subject:
+    """The subject of a spec (a scan spec needs ``scan_path``), from ``cache`` when it holds it
+    (:mod:`.cache`; the subject's key is then in ``Subject.key``)."""
     if isinstance(spec, MannequinSpec):
-        return mannequin_subject(spec, seed)
-    return scan_subject(spec, scan_path, seed)
+        source = ""
+    elif scan_path is None or not Path(scan_path).is_file():
+        raise KnitcapError(f"the scan deformation {spec.name} needs the head scan: no file at {scan_path}")
+    else:
+        source = file_digest(str(scan_path))
+    key = spec_key(spec, seed, source)
+    stored = None if cache is None else cache.load("subject", key, SUBJECT_ARRAYS)
+    if stored is not None:
+        import trimesh
+
+        mesh = trimesh.Trimesh(vertices=stored["vertices"], faces=stored["faces"], process=False)
+        best = Ellipsoid.from_rotation(stored["best_center"], stored["best_rot"], stored["best_axes"])
+        return Subject(spec, mesh, stored["upper"], stored["nose_tip"], best, float(stored["best_rmsd"]), key)
+    import trimesh
+
+    subj = (
+        mannequin_subject(spec, seed)
+        if isinstance(spec, MannequinSpec)
+        else scan_subject(spec, scan_path, seed)
+    )
+    subj.key = key
+    # the mesh as the cache gives it back (no normals carried over from its parts), so that a cold
+    # and a warm cache render the same frames
+    v, f = np.asarray(subj.mesh.vertices, float), np.asarray(subj.mesh.faces, np.int64)
+    subj.mesh = trimesh.Trimesh(vertices=v, faces=f, process=False)
+    if cache is not None:
+        cache.store(
+            "subject",
+            key,
+            {
+                "vertices": v,
+                "faces": f,
+                "upper": subj.upper,
+                "nose_tip": subj.nose_tip,
+                "best_center": subj.best.center,
+                "best_rot": subj.best.head2world,
+                "best_axes": subj.best.semi_axes,
+                "best_rmsd": np.array(subj.best_rmsd),
+            },
+        )
+    return subj
 
 
 def punch_holes(points: FloatArray, holes: int, rng: np.random.Generator, centre: FloatArray) -> FloatArray:

@@ -10,28 +10,61 @@ from typing import Any
 import numpy as np
 
 from knitcap.errors import KnitcapError
+from knitcap.head.camera import DepthFrame
+from knitcap.studies.head_fit.cache import StudyCache, frame_key
 from knitcap.studies.head_fit.population import Placement
 from knitcap.studies.head_fit.subjects import Subject, heading_error_deg, punch_holes
 
 
-def render(subject: Subject, placement: Placement, sensor: str, frames: int = 1) -> tuple[Any, list[Any]]:
-    """The placement's scene and its frames (``frames`` noise draws), holes punched as the spec says."""
+def frame_from_depth(depth: np.ndarray, sensor: str, mesh2world: np.ndarray) -> DepthFrame:
+    """The frame of a depth image (float32 as the study stores it) seen by ``sensor`` from the
+    default pose: points back-projected through the pixel centres as
+    :func:`knitcap.head.sensors.render_depth` does."""
+    from knitcap.head.camera import default_camera_pose, pixel_rays
+    from knitcap.head.sensors import get_sensor
+
+    intr = get_sensor(sensor).intrinsics
+    cam = default_camera_pose()
+    z = np.asarray(depth, np.float32).astype(float)
+    local = pixel_rays(intr) * z.reshape(-1, 1)
+    world = local @ cam[:3, :3].T + cam[:3, 3]
+    return DepthFrame(world.reshape(*z.shape, 3), z, cam, np.asarray(mesh2world, float), intr)
+
+
+def render(
+    subject: Subject, placement: Placement, sensor: str, frames: int = 1, cache: StudyCache | None = None
+) -> tuple[DepthFrame, list[np.ndarray]]:
+    """The placement's first frame and the points of its ``frames`` frames (noise seeds
+    ``placement.seed + k``), holes punched as the spec says. Each frame's depth image goes through
+    float32 and ``cache`` (:mod:`.cache`), so that cached and fresh frames are the same."""
+    from knitcap.head.camera import placement as pose_of
     from knitcap.head.scene import render_scene
 
-    scenes = [
-        render_scene(
-            subject.mesh,
-            head_position=(placement.x, placement.y, 0.0),
-            yaw_deg=placement.yaw_deg,
-            seed=placement.seed + k,
-            sensor=sensor,
-        )
-        for k in range(frames)
-    ]
+    m2w = pose_of(np.array([placement.x, placement.y, 0.0]), math.radians(placement.yaw_deg))
+    if not subject.key:  # a subject made outside build_subject has no key to cache it under
+        cache = None
+    out: list[DepthFrame] = []
+    for k in range(frames):
+        key = frame_key(subject.key, placement, sensor, k)
+        stored = None if cache is None else cache.load("frame", key, ("depth",))
+        if stored is None:
+            scene = render_scene(
+                subject.mesh,
+                head_position=(placement.x, placement.y, 0.0),
+                yaw_deg=placement.yaw_deg,
+                seed=placement.seed + k,
+                sensor=sensor,
+            )
+            depth = scene.frame.depth.astype(np.float32)
+            if cache is not None:
+                cache.store("frame", key, {"depth": depth})
+        else:
+            depth = stored["depth"]
+        out.append(frame_from_depth(depth, sensor, m2w))
     rng = np.random.default_rng([placement.seed, 5])
     centre = np.array([placement.x, placement.y, 0.0])
-    pts = [punch_holes(s.frame.points, subject.spec.holes, rng, centre) for s in scenes]
-    return scenes[0], pts
+    pts = [punch_holes(f.points, subject.spec.holes, rng, centre) for f in out]
+    return out[0], pts
 
 
 def _truth_in_world(subject: Subject, m2w: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -47,14 +80,14 @@ def run_population_trial(
     frames: int = 1,
     generations: int = 30,
     fit_options: dict[str, Any] | None = None,
+    cache: StudyCache | None = None,
 ) -> dict[str, Any]:
     """Render, fit and judge one placement; returns the trial's record (lengths mm, angles deg)."""
     from knitcap.head.cloud_io import cloud_from_points
     from knitcap.head.fusion import fuse_frames
     from knitcap.head.pipeline import fit_head
 
-    scene, pts = render(subject, placement, sensor, frames)
-    f = scene.frame
+    f, pts = render(subject, placement, sensor, frames, cache)
     upper, nose_true, v_true = _truth_in_world(subject, f.mesh2world)
     rec: dict[str, Any] = {
         "subject": subject.name,
@@ -96,7 +129,9 @@ def run_population_trial(
     return rec
 
 
-def face_candidate_rows(subject: Subject, placement: Placement, sensor: str) -> list[dict[str, Any]]:
+def face_candidate_rows(
+    subject: Subject, placement: Placement, sensor: str, cache: StudyCache | None = None
+) -> list[dict[str, Any]]:
     """The face candidates of one placement with their cues and labels, for fitting the face model:
     a candidate is right when its nose tip is within 15 mm and its direction within 10 degrees of
     the truth (never for a head turned away)."""
@@ -104,8 +139,7 @@ def face_candidate_rows(subject: Subject, placement: Placement, sensor: str) -> 
     from knitcap.head.face import face_candidates
     from knitcap.head.segment import segment_head
 
-    scene, pts = render(subject, placement, sensor)
-    f = scene.frame
+    f, pts = render(subject, placement, sensor, cache=cache)
     _, nose_true, v_true = _truth_in_world(subject, f.mesh2world)
     pc = cloud_from_points(pts[0], viewpoint=f.viewpoint)
     try:
