@@ -58,6 +58,10 @@ class PointCloud:
     frame_id: str | None = None
     n_frames: int = 1
     camera2base: Transform | None = None
+    #: For an organised cloud (one camera's H x W image): each point's flat pixel index and the
+    #: image's (H, W), so that pixels without a reading can be used (:mod:`knitcap.head.no_return`).
+    pixels: NDArray[np.int64] | None = None
+    image_shape: tuple[int, int] | None = None
 
     def __len__(self) -> int:
         return len(self.points)
@@ -246,7 +250,9 @@ def cloud_from_points(
     if units not in ("m", "mm"):
         raise KnitcapError(f"units must be 'm' or 'mm', got {units!r}")
     raw = np.asarray(points, float)
+    image_shape = None
     if raw.ndim == 3 and raw.shape[-1] == 3:
+        image_shape = (int(raw.shape[0]), int(raw.shape[1]))
         raw = raw.reshape(-1, 3)
     if raw.ndim != 2 or raw.shape[1] != 3:
         raise KnitcapError(f"{source}: points must be n x 3 or H x W x 3, got shape {raw.shape}")
@@ -274,6 +280,8 @@ def cloud_from_points(
         n_read=len(raw),
         warnings=tuple(warnings),
         viewpoint_known=viewpoint is not None,
+        pixels=None if image_shape is None else np.flatnonzero(ok),
+        image_shape=image_shape,
     )
 
 

@@ -28,6 +28,7 @@ from knitcap.head.cloud_io import PointCloud, cloud_from_points
 from knitcap.head.face import find_face
 from knitcap.head.heuristics import initial_ellipsoid
 from knitcap.head.model import HeadModel
+from knitcap.head.no_return import no_return_rays
 from knitcap.head.prior import ProportionPrior
 from knitcap.head.refine import refine_ellipsoid
 from knitcap.head.segment import segment_head
@@ -104,7 +105,10 @@ def fit_head(
     t = time.perf_counter()
     free = None
     if silhouette:
-        free = free_space_rays(pts, seg.head_index, vp, rng=np.random.default_rng([seed, 1]))
+        nr = no_return_rays(
+            pts, pc.pixels, pc.image_shape, seg.head_index, vp, rng=np.random.default_rng([seed, 2])
+        )
+        free = free_space_rays(pts, seg.head_index, vp, rng=np.random.default_rng([seed, 1]), no_return=nr)
     ref = refine_ellipsoid(
         init.ellipsoid, sym.nose_tip, sub, generations=generations, popsize=popsize, seed=seed,
         on_generation=on_generation, prior=prior, free_space=free,
@@ -143,6 +147,7 @@ def fit_head(
             "gamma_prime_deg": math.degrees(float(ref.params[1])),
             "prior": None if prior is None else prior.to_dict(),
             "silhouette_rays": 0 if free is None else len(free),
+            "no_return_rays": 0 if free is None else int(len(nr)),
             "d_vert": init.d_vert,
             "timings_s": timings,
             "viewpoint": (back @ vp).tolist(),

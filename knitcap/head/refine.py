@@ -29,7 +29,7 @@ from knitcap.errors import KnitcapError
 from knitcap.geometry.distance import batch_ellipsoid_signed_distance
 from knitcap.geometry.ellipsoid import Ellipsoid
 from knitcap.head.prior import ProportionPrior
-from knitcap.head.silhouette import FreeSpace
+from knitcap.head.silhouette import RAY_WEIGHT, FreeSpace
 
 FloatArray = NDArray[np.float64]
 
@@ -99,11 +99,13 @@ def refine_ellipsoid(
     on_generation: Callable[[int, float], None] | None = None,
     prior: ProportionPrior | None = None,
     free_space: FreeSpace | None = None,
+    free_weight: float = RAY_WEIGHT,
 ) -> Refinement:
     """Active-CMA-ES (pycma, ``CMA_active``) on (a, gamma', C_v, C_w), minimising the mean squared
     distance of ``points`` (the upper-head points) from the ellipsoid (paper §III-B); with a
     ``prior`` or ``free_space``, also on b = c, plus the prior's penalty and the squared depths to
-    which the ellipsoid's upper half crosses the free-space rays (each counted like a point). The
+    which the ellipsoid's upper half crosses the free-space rays (each weighted like
+    ``free_weight`` points, :data:`knitcap.head.silhouette.RAY_WEIGHT`). The
     variables are scaled by :data:`PARAM_SCALE`; ``sigma0`` is the initial step in those units."""
     import cma
 
@@ -131,7 +133,7 @@ def refine_ellipsoid(
                 f[ok] += prior.penalty(params[ok, 0], params[ok, 4])
             if free_space is not None and len(free_space):
                 depth = free_space.penetration(*cand)
-                f[ok] += np.sum(depth * depth, axis=1) / n_pts
+                f[ok] += free_weight * np.sum(depth * depth, axis=1) / n_pts
         return f
 
     f0 = float(evaluate(np.zeros((1, dim)))[0])

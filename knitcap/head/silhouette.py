@@ -6,8 +6,9 @@ not cross it. Where the fitted ellipsoid is too long at the back (b = c too larg
 single-view ambiguity), its top-back sticks out of the head's silhouette and crosses the rays that
 graze past the crown. :class:`FreeSpace` holds such rays; :meth:`FreeSpace.penetration` measures how
 deep each candidate ellipsoid's upper half reaches into them, in closed form (the minimum of the
-ellipsoid's scaled radius along each ray segment), and the refinement adds the mean squared depth,
-counted like that many more points, to its objective.
+ellipsoid's scaled radius along each ray segment), and the refinement adds the squared depths,
+each weighted like :data:`RAY_WEIGHT` points, to its objective. Pixels without a reading beside
+the head are such rays too (:mod:`knitcap.head.no_return`).
 """
 
 from __future__ import annotations
@@ -18,6 +19,12 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 FloatArray = NDArray[np.float64]
+#: How much each free-space ray counts in the refinement's objective, in points (the squared depth
+#: to which a candidate crosses a ray, weighted like this many points' squared distances). A ray
+#: is a hard fact (nothing is there), a point is one noisy sample of a surface the spheroid only
+#: approximates. Chosen on the tuning population (issue 14; kinect1, d435, kinect2, 10 heads x 3
+#: placements): weights 1, 3 and 10 with the rays of pixels without a reading; 10 was best.
+RAY_WEIGHT = 10.0
 #: The last part of a ray (m) that may touch the head: the point itself may lie on the neck or
 #: the shoulders right behind it.
 END_MARGIN = 0.02
@@ -61,24 +68,30 @@ def free_space_rays(
     radius: float = 0.25,
     max_rays: int = 800,
     rng: np.random.Generator | None = None,
+    no_return: ArrayLike | None = None,
 ) -> FreeSpace:
     """Rays to the cloud's points that are not the head, end beyond the head's centroid (seen from
-    the viewpoint) and pass within ``radius`` of it; a seeded subsample of at most ``max_rays``."""
+    the viewpoint) and pass within ``radius`` of it; a seeded subsample of at most ``max_rays``.
+    ``no_return``: ends of the rays of pixels without a reading that graze the head
+    (:mod:`knitcap.head.no_return`), added to them."""
     p = np.asarray(points, float)
     vp = np.asarray(viewpoint, float)
     mask = np.ones(len(p), bool)
     mask[np.asarray(head_index, int)] = False
     head = p[~mask]
     centroid = head.mean(axis=0)
-    rel = p[mask] - vp
+    others = p[mask]
+    rel = others - vp
     dist = np.linalg.norm(rel, axis=1)
     unit = rel / np.maximum(dist, 1e-12)[:, None]
     to_c = centroid - vp
     along = unit @ to_c
     closest = np.linalg.norm(to_c[None, :] - along[:, None] * unit, axis=1)
     keep = (closest < radius) & (dist > np.linalg.norm(to_c))
-    ends = p[mask][keep]
+    ends = others[keep]
     if len(ends) > max_rays:
         g = rng if rng is not None else np.random.default_rng(0)
         ends = ends[np.sort(g.choice(len(ends), max_rays, replace=False))]
+    if no_return is not None and len(no_return):
+        ends = np.concatenate([ends, np.asarray(no_return, float).reshape(-1, 3)])
     return FreeSpace(vp.copy(), ends)
