@@ -61,7 +61,7 @@ def test_the_pinhole_map_gives_the_rays_of_the_camera_that_made_the_image():
 
 def test_only_pixels_beside_the_head_count_never_a_hole_in_it():
     for hole in (False, True):
-        pts, on_disc, _ = _scene(hole)
+        pts, _, _ = _scene(hole)
         pc = cloud_from_points(pts, viewpoint=CAM[:3, 3])
         head = np.flatnonzero(np.linalg.norm(pc.points, axis=1) < 0.11)
         ends = no_return_rays(

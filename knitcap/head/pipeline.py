@@ -147,7 +147,7 @@ def fit_head(
             "gamma_prime_deg": math.degrees(float(ref.params[1])),
             "prior": None if prior is None else prior.to_dict(),
             "silhouette_rays": 0 if free is None else len(free),
-            "no_return_rays": 0 if free is None else int(len(nr)),
+            "no_return_rays": 0 if free is None else len(nr),
             "d_vert": init.d_vert,
             "timings_s": timings,
             "viewpoint": (back @ vp).tolist(),
