@@ -14,9 +14,11 @@ still a ray from the camera. Its direction comes from the pinhole model that map
 to their rays (a 3 x 3 matrix M with ray ~ M [col, row, 1], fitted to the valid pixels by the
 direct linear transform, Hartley & Zisserman, *Multiple View Geometry*, 2nd ed., §4.1). A pixel
 without a reading is taken as free space through the head's neighbourhood only when it lies
-outside the head's image region with its holes filled, by at least ``margin_px`` pixels: a hole in
-the head (lost data on dark hair or specular skin) is inside that region and never counts, and the
-band of grazing-incidence dropouts at the head's own rim is inside the margin. What stays
+outside the head's image region, closed (20 px) and with its holes filled, by at least
+``margin_px`` pixels: a hole in the head (lost data on dark hair or specular skin) is inside that
+region and never counts, nor does a notch the lost data cuts into the outline (the closing fills
+it: with a 12 px closing, two such notches on the tuning population shrank the spheroid by 10-16
+mm), and the band of grazing-incidence dropouts at the head's own rim is inside the margin. What stays
 assumed: that a pixel without a reading beyond the head's outline saw nothing up to the head's
 depth. Black hair reaching past the outline of the measured head would break it (its pixels then
 look like free space), which is why this is part of ``--back silhouette`` and off with
@@ -88,7 +90,7 @@ def no_return_rays(
     viewpoint: ArrayLike,
     *,
     margin_px: int = 3,
-    close_px: int = 12,
+    close_px: int = 20,
     band_px: int = 24,
     beyond: float = 0.3,
     max_rays: int = 800,
