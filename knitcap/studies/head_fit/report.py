@@ -115,7 +115,7 @@ def per_head_table(rows: list[dict[str, Any]], subjects: list[dict[str, Any]]) -
 
 
 def reliability(rows: list[dict[str, Any]], bins: int = 5) -> dict[str, Any]:
-    """Calibration of the face confidence on the reported population: per confidence bin, the mean
+    """Calibration of the face confidence on the population of ``rows``: per confidence bin, the mean
     confidence and the observed rate of right faces (nose <= 15 mm and heading <= 10 degrees)."""
     fit = [r for r in rows if not r["refused"] and not r["away"]]
     if not fit:
@@ -252,7 +252,7 @@ def markdown(
     lines += [f"| {k} | {v} |" for k, v in sorted(reasons.items())]
     lines += [
         "",
-        f"Face confidence on the reported population (accepted faces, n = {rel['n']}, Brier score "
+        f"Face confidence on the {st['population']} population (accepted faces, n = {rel['n']}, Brier score "
         f"{_fmt(rel['brier'], 3)}):",
         "",
         "| confidence bin | n | mean confidence | right-face rate |",
