@@ -79,3 +79,19 @@ def test_only_pixels_beside_the_head_count_never_a_hole_in_it():
         assert np.all(cross @ CAM[:3, 0] > -0.02)
     # an unorganised cloud has none
     assert len(no_return_rays(pc.points, None, None, head, pc.viewpoint, rng=np.random.default_rng(0))) == 0
+
+
+def test_fit_head_with_the_no_return_rays_uses_them_and_the_default_does_not():
+    from knitcap.head.mannequin import mannequin_mesh
+    from knitcap.head.pipeline import fit_head
+    from knitcap.head.prior import back_options
+    from knitcap.head.scene import render_scene
+
+    scene = render_scene(mannequin_mesh(table=True), yaw_deg=10.0, seed=3)
+    pc = cloud_from_points(scene.frame.points, viewpoint=scene.frame.viewpoint)
+    with_rays = fit_head(pc, generations=3, **back_options("no-return"))
+    default = fit_head(pc, generations=3, **back_options("silhouette"))
+    assert with_rays.extra["fit"]["no_return_rays"] > 100
+    assert default.extra["fit"]["no_return_rays"] == 0
+    for head in (with_rays, default):
+        assert 0.06 < head.ellipsoid.a < 0.09 and 0.08 < head.ellipsoid.b < 0.12

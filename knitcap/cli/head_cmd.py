@@ -169,7 +169,8 @@ def fit_head_cmd(
         "silhouette",
         "--back",
         help="The unseen back of the head: silhouette (free space past the head; default) | prior "
-        "(head proportions) | both | paper (b = c = 3/4 d_vert, not optimised).",
+        "(head proportions) | both | no-return (the silhouette and the pixels without a reading) "
+        "| paper (b = c = 3/4 d_vert, not optimised).",
     ),
     generations: int = typer.Option(30, "--generations", help="Active-CMA-ES generations."),
     popsize: int = typer.Option(8, "--popsize", help="Active-CMA-ES population (lambda)."),

@@ -46,7 +46,9 @@ def study_head_fit_cmd(
     no_scan: bool = typer.Option(False, "--no-scan", help="Without the scan (procedural heads only)."),
     max_points: int = typer.Option(2000, "--max-points", help="Upper-head points CMA-ES evaluates."),
     back: str = typer.Option(
-        "silhouette", "--back", help="The unseen back: silhouette (default) | prior | both | paper."
+        "silhouette",
+        "--back",
+        help="The unseen back: silhouette (default) | no-return | prior | both | paper.",
     ),
     cache: Path | None = typer.Option(
         None,

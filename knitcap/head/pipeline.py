@@ -32,7 +32,7 @@ from knitcap.head.no_return import no_return_rays
 from knitcap.head.prior import ProportionPrior
 from knitcap.head.refine import refine_ellipsoid
 from knitcap.head.segment import segment_head
-from knitcap.head.silhouette import free_space_rays
+from knitcap.head.silhouette import RAY_WEIGHT, free_space_rays
 from knitcap.head.tilt import fit_tilt, tilt_frame
 
 
@@ -58,6 +58,7 @@ def fit_head(
     face_toward: ArrayLike | None = None,
     prior: ProportionPrior | None = None,
     silhouette: bool = True,
+    no_return: bool = False,
     on_generation: Callable[[int, float], None] | None = None,
 ) -> HeadModel:
     """Fit the head ellipsoid to one depth cloud (paper §III). ``cloud`` is a :class:`PointCloud`
@@ -68,7 +69,10 @@ def fit_head(
     (the cloud's frame). ``frame_id`` names the head's frame (default: the cloud's, else world).
     ``prior``: also optimise b = c under a prior on the head's proportions (:mod:`knitcap.head.prior`);
     ``silhouette``: also keep the ellipsoid's upper half out of the rays the camera saw past the
-    head (:mod:`knitcap.head.silhouette`)."""
+    head (:mod:`knitcap.head.silhouette`); ``no_return``: with the silhouette, also keep it out of
+    the rays of the pixels without a reading beside the head, and weigh every ray like
+    :data:`knitcap.head.silhouette.RAY_WEIGHT` points (:mod:`knitcap.head.no_return`; off by
+    default: measured mixed on the tuning population, docs/results/head-fit-population.md)."""
     t_start = time.perf_counter()
     pc = cloud if isinstance(cloud, PointCloud) else cloud_from_points(cloud)
     vp = pc.viewpoint if viewpoint is None else np.asarray(viewpoint, float)
@@ -104,14 +108,17 @@ def fit_head(
 
     t = time.perf_counter()
     free = None
+    nr = np.zeros((0, 3))
     if silhouette:
-        nr = no_return_rays(
-            pts, pc.pixels, pc.image_shape, seg.head_index, vp, rng=np.random.default_rng([seed, 2])
-        )
+        if no_return:
+            nr = no_return_rays(
+                pts, pc.pixels, pc.image_shape, seg.head_index, vp, rng=np.random.default_rng([seed, 2])
+            )
         free = free_space_rays(pts, seg.head_index, vp, rng=np.random.default_rng([seed, 1]), no_return=nr)
     ref = refine_ellipsoid(
         init.ellipsoid, sym.nose_tip, sub, generations=generations, popsize=popsize, seed=seed,
         on_generation=on_generation, prior=prior, free_space=free,
+        free_weight=RAY_WEIGHT if no_return else 1.0,
     )  # fmt: skip
     ell_fit = ref.ellipsoid
     rmsd = float(np.sqrt(np.mean(ell_fit.signed_distance(upper) ** 2)))

@@ -54,7 +54,7 @@ class ProportionPrior:
 DEFAULT_PRIOR = ProportionPrior(ratio_mean=0.80, ratio_sd=0.08, weight=1e-6)
 
 
-BACK_MODES = ("silhouette", "prior", "both", "paper")
+BACK_MODES = ("silhouette", "no-return", "prior", "both", "paper")
 """How the unseen back of the head is sized: the silhouette's free space (the default), the
 proportion prior, both, or the paper's b = c = 3/4 d_vert (not optimised)."""
 
@@ -63,7 +63,10 @@ def back_options(mode: str) -> dict[str, Any]:
     """``fit_head`` keyword arguments for a :data:`BACK_MODES` mode."""
     if mode not in BACK_MODES:
         raise KnitcapError(f"--back must be one of {', '.join(BACK_MODES)}, got {mode!r}")
-    return {
-        "silhouette": mode in ("silhouette", "both"),
+    out: dict[str, Any] = {
+        "silhouette": mode in ("silhouette", "no-return", "both"),
         "prior": DEFAULT_PRIOR if mode in ("prior", "both") else None,
     }
+    if mode == "no-return":  # the silhouette with the pixels without a reading (knitcap.head.no_return)
+        out["no_return"] = True
+    return out

@@ -29,7 +29,7 @@ from knitcap.errors import KnitcapError
 from knitcap.geometry.distance import batch_ellipsoid_signed_distance
 from knitcap.geometry.ellipsoid import Ellipsoid
 from knitcap.head.prior import ProportionPrior
-from knitcap.head.silhouette import RAY_WEIGHT, FreeSpace
+from knitcap.head.silhouette import FreeSpace
 
 FloatArray = NDArray[np.float64]
 
@@ -99,13 +99,13 @@ def refine_ellipsoid(
     on_generation: Callable[[int, float], None] | None = None,
     prior: ProportionPrior | None = None,
     free_space: FreeSpace | None = None,
-    free_weight: float = RAY_WEIGHT,
+    free_weight: float = 1.0,
 ) -> Refinement:
     """Active-CMA-ES (pycma, ``CMA_active``) on (a, gamma', C_v, C_w), minimising the mean squared
     distance of ``points`` (the upper-head points) from the ellipsoid (paper §III-B); with a
     ``prior`` or ``free_space``, also on b = c, plus the prior's penalty and the squared depths to
     which the ellipsoid's upper half crosses the free-space rays (each weighted like
-    ``free_weight`` points, :data:`knitcap.head.silhouette.RAY_WEIGHT`). The
+    ``free_weight`` points; :data:`knitcap.head.silhouette.RAY_WEIGHT` with the no-return rays). The
     variables are scaled by :data:`PARAM_SCALE`; ``sigma0`` is the initial step in those units."""
     import cma
 

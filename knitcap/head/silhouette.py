@@ -7,8 +7,9 @@ single-view ambiguity), its top-back sticks out of the head's silhouette and cro
 graze past the crown. :class:`FreeSpace` holds such rays; :meth:`FreeSpace.penetration` measures how
 deep each candidate ellipsoid's upper half reaches into them, in closed form (the minimum of the
 ellipsoid's scaled radius along each ray segment), and the refinement adds the squared depths,
-each weighted like :data:`RAY_WEIGHT` points, to its objective. Pixels without a reading beside
-the head are such rays too (:mod:`knitcap.head.no_return`).
+each counted like a point, to its objective. With ``--back no-return`` pixels without a reading
+beside the head are such rays too (:mod:`knitcap.head.no_return`), each weighted like
+:data:`RAY_WEIGHT` points.
 """
 
 from __future__ import annotations
@@ -19,11 +20,11 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 FloatArray = NDArray[np.float64]
-#: How much each free-space ray counts in the refinement's objective, in points (the squared depth
-#: to which a candidate crosses a ray, weighted like this many points' squared distances). A ray
-#: is a hard fact (nothing is there), a point is one noisy sample of a surface the spheroid only
-#: approximates. Chosen on the tuning population (issue 14; kinect1, d435, kinect2, 10 heads x 3
-#: placements): weights 1, 3 and 10 with the rays of pixels without a reading; 10 was best.
+#: How much each free-space ray counts in the refinement's objective with the no-return rays
+#: (``--back no-return``), in points (the squared depth to which a candidate crosses a ray,
+#: weighted like this many points' squared distances; 1 with ``--back silhouette``). Of the weights
+#: 1, 3 and 10 screened on the tuning population (kinect1, d435: 10 heads x 3 placements) 10 cut
+#: the worst ratios most.
 RAY_WEIGHT = 10.0
 #: The last part of a ray (m) that may touch the head: the point itself may lie on the neck or
 #: the shoulders right behind it.
