@@ -26,6 +26,7 @@ files (``/dev/null``, a FIFO) are written in place.
 from __future__ import annotations
 
 import contextlib
+import io
 import json
 import os
 import stat
@@ -118,6 +119,19 @@ def write_bytes_atomic(data: bytes, path: StrPath) -> None:
         raise
 
 
+def write_figure(fig: Any, path: StrPath, *, dpi: int = 110) -> Path:
+    """Save a matplotlib figure atomically in the format its suffix names (PNG without one) and close
+    it; returns the path. A crash never leaves half an image."""
+    import matplotlib.pyplot as plt
+
+    p = Path(path)
+    buf = io.BytesIO()
+    fig.savefig(buf, format=p.suffix.lstrip(".").lower() or "png", dpi=dpi)
+    plt.close(fig)
+    write_bytes_atomic(buf.getvalue(), p)
+    return p
+
+
 def write_json_atomic(data: Any, path: StrPath) -> None:
     """Write ``data`` as indented JSON (no NaN allowed) atomically."""
     text = json.dumps(data, indent=2, allow_nan=False) + "\n"
@@ -133,6 +147,14 @@ class Format:
     name: str
     suffixes: tuple[str, ...]
     binary: bool = False
+
+
+FIGURE_FORMATS: tuple[Format, ...] = (
+    Format("png", (".png",), binary=True),
+    Format("svg", (".svg",)),
+    Format("pdf", (".pdf",), binary=True),
+)
+"""What a ``--plot`` option writes (matplotlib chooses the backend from the suffix)."""
 
 
 def _suffix_of(path: Path, formats: Sequence[Format]) -> tuple[str, Format | None]:
