@@ -146,6 +146,8 @@ def test_ctrl_c_is_one_line_and_exit_130(store: Path) -> None:
             "a",
             "--sessions",
             "400",
+            "--engine",
+            "pycma",  # one session at a time: minutes of work, never done when the signal comes
             "--workers",
             "1",
             "--out",
