@@ -61,7 +61,6 @@ bisection), for :mod:`.failure_lp`.
 from __future__ import annotations
 
 import math
-from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -69,11 +68,11 @@ from numpy.typing import ArrayLike, NDArray
 from knitcap.errors import KnitcapError
 from knitcap.learn.config import FailureSettings
 from knitcap.learn.surrogates.failure_delay import DelayPosterior
+from knitcap.learn.surrogates.failure_records import FAILED, PERFECT, SUCCESSFUL, RolloutRecords
 from knitcap.outcome import C_CONTACT
 from knitcap.policy.spline import DEGREE, PHI_MAX, THETA_MAX, grid_design_matrix
 
 FloatArray = NDArray[np.float64]
-FAILED, SUCCESSFUL, PERFECT = 0, 1, 2
 _END = THETA_MAX - 1e-9
 _LATE_ROBUST = 0.6
 """rad: the robust envelope of the delay bounds uses failures at the release before pi - this."""
@@ -83,7 +82,7 @@ _ROUNDS = 2
 """Rounds of (claims -> delay posterior) before the final claims (they depend on each other)."""
 
 
-class EvidenceModel:
+class EvidenceModel(RolloutRecords):
     """The rules of the module docstring on one session's real rollouts."""
 
     def __init__(
@@ -384,22 +383,3 @@ class EvidenceModel:
             if v > best:
                 best, pick = v, j
         return pick
-
-    # -- explicit state ----------------------------------------------------------------------------
-    def records(self) -> dict[str, Any]:
-        """The rollouts the model was given, in order (its whole state)."""
-        return {
-            "x": np.stack(self.x) if self.x else np.zeros((0, self.n)),
-            "label": np.asarray(self.label, dtype=np.int8),
-            "theta_fail": np.asarray(self.theta_fail, dtype=float),
-            "f": np.asarray(self.f, dtype=float),
-        }
-
-    def replay(self, records: dict[str, Any]) -> None:
-        """Add the rollouts of :meth:`records` again, in order (the model must be empty)."""
-        if self.size:
-            raise KnitcapError("replay needs an empty failure model")
-        for x, code, tf, f in zip(
-            records["x"], records["label"], records["theta_fail"], records["f"], strict=True
-        ):
-            self.add(x, int(code), None if int(code) != FAILED else float(tf), float(f))

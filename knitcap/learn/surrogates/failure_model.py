@@ -13,22 +13,21 @@ The model is a deterministic function of the sequence of rollouts it was given
 from __future__ import annotations
 
 import math
-from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from knitcap.errors import KnitcapError
 from knitcap.learn.config import FailureSettings
+from knitcap.learn.surrogates.failure_records import FAILED, PERFECT, SUCCESSFUL, RolloutRecords
 from knitcap.outcome import C_CONTACT, R_PERFECT, R_SUCCESSFUL
 from knitcap.policy.spline import DEGREE, PHI_MAX, THETA_MAX, grid_design_matrix
 
 FloatArray = NDArray[np.float64]
-FAILED, SUCCESSFUL, PERFECT = 0, 1, 2
 _END = THETA_MAX - 1e-9
 
 
-class FailureModel:
+class FailureModel(RolloutRecords):
     """The prediction rules of the module docstring on one session's real rollouts."""
 
     def __init__(
@@ -221,25 +220,6 @@ class FailureModel:
             if v > best:
                 best, idx = v, i
         return idx
-
-    # -- explicit state ----------------------------------------------------------------------------
-    def records(self) -> dict[str, Any]:
-        """The rollouts the model was given, in order (its whole state)."""
-        return {
-            "x": np.stack(self.x) if self.x else np.zeros((0, self.n)),
-            "label": np.asarray(self.label, dtype=np.int8),
-            "theta_fail": np.asarray(self.theta_fail, dtype=float),
-            "f": np.asarray(self.f, dtype=float),
-        }
-
-    def replay(self, records: dict[str, Any]) -> None:
-        """Add the rollouts of :meth:`records` again, in order (the model must be empty)."""
-        if self.size:
-            raise KnitcapError("replay needs an empty failure model")
-        for x, code, tf, f in zip(
-            records["x"], records["label"], records["theta_fail"], records["f"], strict=True
-        ):
-            self.add(x, int(code), None if int(code) != FAILED else float(tf), float(f))
 
 
 def outcome_from_f(path_mean: float, f: float, c_contact: float = C_CONTACT) -> tuple[int, float | None]:
