@@ -8,6 +8,7 @@ as an example only, and what the report says of it is read from the simulation's
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -54,14 +55,10 @@ class ClothStages:
     eval_trials: int = EVAL_TRIALS
     uncover_trials: int = UNCOVER_TRIALS
 
-    def number(self, *args: Any, **kwargs: Any) -> None:  # pragma: no cover - provided by _Stages
-        raise NotImplementedError
-
-    def file(self, key: str, path: Path) -> Path:  # pragma: no cover - provided by _Stages
-        raise NotImplementedError
-
-    def echo(self, text: str) -> None:  # pragma: no cover - provided by _Stages
-        raise NotImplementedError
+    # provided by knitcap.demo._Stages, which this class is mixed into
+    number: Callable[..., None]
+    file: Callable[[str, Path], Path]
+    echo: Callable[[str], None]
 
     def world_params(self) -> dict[str, Any]:
         """The cloth world of the demo: the true mannequin (its mesh) as the physics head, the
