@@ -418,7 +418,7 @@ def run_cases(
     cases = list(cases)
     fx = fixtures if fixtures is not None else build_fixtures(workdir)
     held: list[Any] = []
-    todo: dict[str, tuple[Case, Path, Path, Path, dict[str, str]]] = {}
+    pending: dict[str, tuple[Case, Path, Path, Path, dict[str, str]]] = {}
     results: dict[str, Result] = {}
     zygote = Zygote(jobs)
     execs = []
@@ -432,7 +432,7 @@ def run_cases(
             before = snapshot(folder)
             lock(case, folder)
             out, err = io_dir / f"{i:04d}.out", io_dir / f"{i:04d}.err"
-            todo[case.id] = (case, folder, out, err, before)
+            pending[case.id] = (case, folder, out, err, before)
             if case.mode in ("fork", "unprivileged"):
                 env = dict(case.env)
                 zygote.submit(
@@ -466,7 +466,7 @@ def run_cases(
         zygote.close()
         for s in held:
             s.close()
-    for cid, (case, folder, out, err, before) in todo.items():
+    for cid, (case, folder, out, err, before) in pending.items():
         msg = raw.get(cid, {"rc": None, "wall": 0.0, "cpu": 0.0, "timed_out": True})
         unlock(folder)
         after = snapshot(folder)

@@ -222,11 +222,11 @@ def run_study(
         for key, i, v in _read_rows(table):
             if key in results:
                 results[key][i] = v
-    todo = []
+    pending = []
     for t in plan(settings, sessions, study_seed, chunk):
         missing = [j for j in range(len(t.seeds)) if t.first + j not in results[t.setting.key]]
         if missing:
-            todo.append(replace(t, max_rollouts=max_rollouts, params=tuple(sorted(params.items()))))
+            pending.append(replace(t, max_rollouts=max_rollouts, params=tuple(sorted(params.items()))))
     t0 = time.perf_counter()
 
     def done(task: ToyTask, vals: list[float]) -> None:
@@ -252,7 +252,7 @@ def run_study(
 
     run_tasks(
         run_toy_task,
-        todo,
+        pending,
         done,
         workers=workers,
         scheduler=scheduler,

@@ -176,15 +176,22 @@ def plan_family(
     for w in worlds:
         for learner in learners:
             ptext = params_text(p) if learner.startswith("failure") else ""
-            todo = tuple(
+            pending = tuple(
                 i
                 for i in range(sessions)
                 if done is None or (family, str(w), cond, learner, ptext, str(i)) not in done
             )
-            if todo:
+            if pending:
                 out.append(
                     FamilyTask(
-                        family, int(w), learner, todo, ov, study_seed, max_rollouts, tuple(sorted(p.items()))
+                        family,
+                        int(w),
+                        learner,
+                        pending,
+                        ov,
+                        study_seed,
+                        max_rollouts,
+                        tuple(sorted(p.items())),
                     )
                 )
     return out

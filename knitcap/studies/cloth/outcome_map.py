@@ -109,9 +109,9 @@ def run_map(
     for cfg in configs:
         key = world_key(cfg.params)
         for phi in phis:
-            todo = [(i, s) for i, s in pairs if (cfg.label, repr(float(phi)), str(i)) not in done]
-            for k in range(0, len(todo), chunk):
-                tasks.append((cfg.label, key, float(phi), todo[k : k + chunk]))
+            pending = [(i, s) for i, s in pairs if (cfg.label, repr(float(phi)), str(i)) not in done]
+            for k in range(0, len(pending), chunk):
+                tasks.append((cfg.label, key, float(phi), pending[k : k + chunk]))
     t0 = time.perf_counter()
     run_tasks(
         _task,

@@ -88,13 +88,13 @@ def run_transfer(
     for head, extra in heads.items():
         key = world_key({**base_params, **extra})
         for k, controls in enumerate(policies):
-            todo = [
+            pending = [
                 (j, trial_seed(seed, TRANSFER_STREAM, k, j))
                 for j in range(trials)
                 if (head, str(k), str(j)) not in done
             ]
-            for c in range(0, len(todo), 5):
-                tasks.append((head, key, k, [float(x) for x in controls], todo[c : c + 5]))
+            for c in range(0, len(pending), 5):
+                tasks.append((head, key, k, [float(x) for x in controls], pending[c : c + 5]))
     t0 = time.perf_counter()
     run_tasks(
         _task,

@@ -226,11 +226,11 @@ def _in_rounds(
             # the next candidates: enough for the missing trials at the rate seen so far (at least 4)
             rate = len(needed[g]) / len(tried[g]) if tried[g] else 0.5
             more = max(4, int(np.ceil((wanted - len(have)) / max(rate, 0.1))))
-            todo = [j for j in range(attempts) if j not in tried[g]][:more]
-            if not todo:
+            pending = [j for j in range(attempts) if j not in tried[g]][:more]
+            if not pending:
                 chosen[g] = have
                 continue
-            tasks += [make(g, j) for j in todo]
+            tasks += [make(g, j) for j in pending]
         if not tasks:
             break
         run_tasks(fn, tasks, lambda _t, rows: table.append(rows), workers=workers, scheduler=scheduler,
