@@ -65,12 +65,11 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from knitcap.errors import KnitcapError
 from knitcap.learn.config import FailureSettings
 from knitcap.learn.surrogates.failure_delay import DelayPosterior
-from knitcap.learn.surrogates.failure_records import FAILED, PERFECT, SUCCESSFUL, RolloutRecords
+from knitcap.learn.surrogates.failure_records import FAILED, RolloutRecords
 from knitcap.outcome import C_CONTACT
-from knitcap.policy.spline import DEGREE, PHI_MAX, THETA_MAX, grid_design_matrix
+from knitcap.policy.spline import PHI_MAX, THETA_MAX
 
 FloatArray = NDArray[np.float64]
 _END = THETA_MAX - 1e-9
@@ -88,20 +87,9 @@ class EvidenceModel(RolloutRecords):
     def __init__(
         self, n_controls: int, settings: FailureSettings | None = None, c_contact: float = C_CONTACT
     ) -> None:
-        if int(n_controls) != n_controls or n_controls < DEGREE + 1:
-            raise KnitcapError(f"a cubic B-spline needs N >= 4 control points, got {n_controls}")
-        self.params = p = settings if settings is not None else FailureSettings()
-        self.c_contact = float(c_contact)
-        self.n = int(n_controls)
-        self.basis = np.array(grid_design_matrix(self.n, p.grid))
-        self.theta = np.linspace(0.0, THETA_MAX, p.grid)
-        self.dtheta = THETA_MAX / (p.grid - 1)
+        self._start(n_controls, settings, c_contact)
+        p = self.params
         self.delay = DelayPosterior(p.delay_max, p.outlier)
-        self.x: list[FloatArray] = []
-        self.paths: list[FloatArray] = []
-        self.label: list[int] = []
-        self.theta_fail: list[float] = []
-        self.f: list[float] = []
         self._dirty = True
         self._empty_state()
 
@@ -115,30 +103,10 @@ class EvidenceModel(RolloutRecords):
         self.cause: dict[int, tuple[NDArray[np.intp], FloatArray, NDArray[np.bool_]]] = {}
 
     # -- data ---------------------------------------------------------------------------------------
-    @property
-    def size(self) -> int:
-        return len(self.f)
-
-    def path(self, controls: ArrayLike) -> FloatArray:
-        """phi on the learner's grid for each row of ``controls`` (m x N -> m x grid)."""
-        c = np.atleast_2d(np.asarray(controls, dtype=float))
-        return np.clip(c @ self.basis.T, 0.0, PHI_MAX)
-
     def add(self, x: ArrayLike, label: str | int, theta_fail: float | None, f: float) -> None:
         """Learn from one real rollout (``label`` "failed"/"successful"/"perfect" or 0/1/2)."""
-        code = {"failed": FAILED, "successful": SUCCESSFUL, "perfect": PERFECT}.get(label, label)  # type: ignore[call-overload]
-        if code not in (FAILED, SUCCESSFUL, PERFECT):
-            raise KnitcapError(f"unknown outcome label {label!r}")
-        if code == FAILED and theta_fail is None:
-            raise KnitcapError("a failed rollout needs theta_fail")
-        xv = np.array(x, dtype=float).reshape(-1)
-        if xv.size != self.n:
-            raise KnitcapError(f"expected {self.n} control points, got {xv.size}")
-        self.x.append(xv)
-        self.paths.append(self.path(xv)[0])
-        self.label.append(int(code))
-        self.theta_fail.append(float(theta_fail) if code == FAILED else math.nan)  # type: ignore[arg-type]
-        self.f.append(float(f))
+        code, xv = self._checked(x, label, theta_fail)
+        self._append(xv, self.path(xv)[0], code, theta_fail, f)
         self._dirty = True
 
     # -- the claims -----------------------------------------------------------------------------------

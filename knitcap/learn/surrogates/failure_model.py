@@ -21,7 +21,7 @@ from knitcap.errors import KnitcapError
 from knitcap.learn.config import FailureSettings
 from knitcap.learn.surrogates.failure_records import FAILED, PERFECT, SUCCESSFUL, RolloutRecords
 from knitcap.outcome import C_CONTACT, R_PERFECT, R_SUCCESSFUL
-from knitcap.policy.spline import DEGREE, PHI_MAX, THETA_MAX, grid_design_matrix
+from knitcap.policy.spline import PHI_MAX, THETA_MAX
 
 FloatArray = NDArray[np.float64]
 _END = THETA_MAX - 1e-9
@@ -33,19 +33,8 @@ class FailureModel(RolloutRecords):
     def __init__(
         self, n_controls: int, settings: FailureSettings | None = None, c_contact: float = C_CONTACT
     ) -> None:
-        if int(n_controls) != n_controls or n_controls < DEGREE + 1:
-            raise KnitcapError(f"a cubic B-spline needs N >= 4 control points, got {n_controls}")
-        self.params = p = settings if settings is not None else FailureSettings()
-        self.c_contact = float(c_contact)
-        self.n = int(n_controls)
-        self.basis = np.array(grid_design_matrix(self.n, p.grid))
-        self.theta = np.linspace(0.0, THETA_MAX, p.grid)
-        self.dtheta = THETA_MAX / (p.grid - 1)
-        self.x: list[FloatArray] = []
-        self.paths: list[FloatArray] = []
-        self.label: list[int] = []
-        self.theta_fail: list[float] = []
-        self.f: list[float] = []
+        self._start(n_controls, settings, c_contact)
+        p = self.params
         self.lo: list[int] = []  # window [lo, hi] (grid indices) of each early failure, else -1
         self.hi: list[int] = []
         self.safe_until: list[int] = []  # grid points [0, safe_until) known safe from this rollout
@@ -53,28 +42,12 @@ class FailureModel(RolloutRecords):
         self.envelope = np.full(p.grid, np.inf)  # the lowest safe height (inf = unknown)
 
     # -- data ---------------------------------------------------------------------------------------
-    @property
-    def size(self) -> int:
-        return len(self.f)
-
-    def path(self, controls: ArrayLike) -> FloatArray:
-        """phi on the learner's grid for each row of ``controls`` (m x N -> m x grid)."""
-        c = np.atleast_2d(np.asarray(controls, dtype=float))
-        return np.clip(c @ self.basis.T, 0.0, PHI_MAX)
-
     def add(self, x: ArrayLike, label: str | int, theta_fail: float | None, f: float) -> None:
         """Learn from one real rollout (``label`` "failed"/"successful"/"perfect" or 0/1/2)."""
-        code = {"failed": FAILED, "successful": SUCCESSFUL, "perfect": PERFECT}.get(label, label)  # type: ignore[call-overload]
-        if code not in (FAILED, SUCCESSFUL, PERFECT):
-            raise KnitcapError(f"unknown outcome label {label!r}")
-        xv = np.array(x, dtype=float).reshape(-1)
-        if xv.size != self.n:
-            raise KnitcapError(f"expected {self.n} control points, got {xv.size}")
+        code, xv = self._checked(x, label, theta_fail)
         path = self.path(xv)[0]
         g = self.params.window
         early = code == FAILED and theta_fail is not None and float(theta_fail) < _END
-        if code == FAILED and theta_fail is None:
-            raise KnitcapError("a failed rollout needs theta_fail")
         t = float(theta_fail) if code == FAILED else THETA_MAX
         if early:
             lo = max(0, math.floor((t - g) / self.dtheta + 1e-9))
@@ -86,11 +59,7 @@ class FailureModel(RolloutRecords):
             # last stretch [pi - g, pi] is not known safe
             late = code == FAILED and g > 0
             safe = max(0, math.floor((THETA_MAX - g) / self.dtheta + 1e-9)) if late else self.params.grid
-        self.x.append(xv)
-        self.paths.append(path)
-        self.label.append(int(code))
-        self.theta_fail.append(t if code == FAILED else math.nan)
-        self.f.append(float(f))
+        self._append(xv, path, code, theta_fail, f)
         self.lo.append(lo)
         self.hi.append(hi)
         self.safe_until.append(safe)
