@@ -22,6 +22,17 @@ from typing import Any
 import httpx
 
 WRITE = {"X-Knitcap-Request": "1"}
+CHROMIUM = "/usr/bin/chromium"
+"""Debian's chromium, which the browser tests drive through Playwright."""
+FLAGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+]
 ACCESS = re.compile(r'"(?P<method>[A-Z]+) (?P<path>\S+) HTTP/[\d.]+" (?P<status>\d{3})')
 
 

@@ -19,18 +19,8 @@ import threading
 from pathlib import Path
 
 import pytest
-from console_live import LiveConsole
+from console_live import CHROMIUM, FLAGS, LiveConsole
 
-CHROMIUM = "/usr/bin/chromium"
-FLAGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--no-first-run",
-]
 pytestmark = pytest.mark.skipif(not Path(CHROMIUM).exists(), reason="Debian chromium is not installed")
 
 ATTACK_PAGE = """<!doctype html><html><head><meta charset="utf-8"><title>not the console</title></head>
