@@ -489,29 +489,27 @@ def run_cases(
     return results
 
 
+TABLE_COLUMNS = (
+    "cases",
+    "clean",
+    "traceback",
+    "internal",
+    "wrong_exit",
+    "modified",
+    "created",
+    "hung",
+    "accepted",
+)
+"""The columns of the corpus table (issue 12's), in order."""
+
+
 def table(results: dict[str, Result]) -> str:
     """The issue's table: per command, cases, clean errors, tracebacks, internal errors, wrong
     exits, inputs modified, files created, hung (wall timeout), accepted (got into real work:
     killed on its ``started`` output or its CPU limit)."""
     rows: dict[str, dict[str, int]] = {}
     for r in results.values():
-        row = rows.setdefault(
-            r.case.command,
-            dict.fromkeys(
-                (
-                    "cases",
-                    "clean",
-                    "traceback",
-                    "internal",
-                    "wrong_exit",
-                    "modified",
-                    "created",
-                    "hung",
-                    "accepted",
-                ),
-                0,
-            ),
-        )
+        row = rows.setdefault(r.case.command, dict.fromkeys(TABLE_COLUMNS, 0))
         row["cases"] += 1
         row["clean"] += not r.problems()
         row["traceback"] += r.traceback
@@ -521,17 +519,7 @@ def table(results: dict[str, Result]) -> str:
         row["created"] += bool(r.created)
         row["hung"] += r.timed_out
         row["accepted"] += r.started
-    cols = [
-        "cases",
-        "clean",
-        "traceback",
-        "internal",
-        "wrong_exit",
-        "modified",
-        "created",
-        "hung",
-        "accepted",
-    ]
+    cols = list(TABLE_COLUMNS)
     lines = ["| command | " + " | ".join(cols) + " |", "|---|" + "---:|" * len(cols)]
     total = dict.fromkeys(cols, 0)
     for cmd in sorted(rows):
