@@ -229,6 +229,20 @@ def input_file(path: StrPath, *, option: str, what: str = "file") -> Path:
     return p
 
 
+def read_json(path: StrPath, *, what: str, hint: str = "", parse_constant: Any = None) -> Any:
+    """The JSON content of the file ``path`` (a ``what``: "head file", "camera info"...); a missing,
+    unreadable or malformed file is one line naming it (``hint`` is added to "not found")."""
+    p = Path(path)
+    try:
+        return json.loads(p.read_text(encoding="utf-8"), parse_constant=parse_constant)
+    except FileNotFoundError:
+        raise KnitcapError(f"{what} not found: {p}{hint}") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise KnitcapError(f"cannot read {what} {p}: {exc}") from None
+    except json.JSONDecodeError as exc:
+        raise KnitcapError(f"{p}: not valid JSON ({exc.msg} at line {exc.lineno})") from None
+
+
 # -- writability ----------------------------------------------------------------------------------
 def _nearest_existing(p: Path) -> Path:
     q = p.absolute().parent

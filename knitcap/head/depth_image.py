@@ -15,7 +15,6 @@ the camera's optical frame (x right, y down, z forward), seen from its origin; `
 from __future__ import annotations
 
 import io
-import json
 import math
 import os
 from dataclasses import dataclass
@@ -26,7 +25,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from knitcap.errors import KnitcapError
-from knitcap.fileio import write_bytes_atomic, write_json_atomic
+from knitcap.fileio import read_json, write_bytes_atomic, write_json_atomic
 from knitcap.head.formats import RawFrame
 
 FloatArray = NDArray[np.float64]
@@ -101,16 +100,8 @@ def camera_info_from_dict(data: Any, source: str = "camera info") -> CameraInfo:
 
 def read_camera_info(path: str | os.PathLike[str]) -> CameraInfo:
     """Read a CameraInfo JSON file; any problem is one line."""
-    p = Path(path)
-    try:
-        data = json.loads(p.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise KnitcapError(f"camera info not found: {p} (give --camera-info FILE.json)") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise KnitcapError(f"cannot read camera info {p}: {exc}") from None
-    except json.JSONDecodeError as exc:
-        raise KnitcapError(f"{p}: not valid JSON ({exc.msg} at line {exc.lineno})") from None
-    return camera_info_from_dict(data, str(p))
+    data = read_json(path, what="camera info", hint=" (give --camera-info FILE.json)")
+    return camera_info_from_dict(data, str(Path(path)))
 
 
 def undistort_normalised(

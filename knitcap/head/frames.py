@@ -18,7 +18,6 @@ more than :data:`MAX_TRANSLATION` m from the base is refused as a units mistake.
 
 from __future__ import annotations
 
-import json
 import os
 import re
 from dataclasses import dataclass
@@ -30,7 +29,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.transform import Rotation
 
 from knitcap.errors import KnitcapError
-from knitcap.fileio import write_json_atomic
+from knitcap.fileio import read_json, write_json_atomic
 
 FloatArray = NDArray[np.float64]
 MAX_TRANSLATION = 50.0
@@ -153,16 +152,8 @@ def _rotation_from_quaternion(q: FloatArray, source: str) -> FloatArray:
 
 def load_extrinsics(path: str | os.PathLike[str]) -> Transform:
     """Read a ``CAM2BASE.json`` (see the module docstring)."""
-    p = Path(path)
-    try:
-        data = json.loads(p.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise KnitcapError(f"extrinsics file not found: {p}") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise KnitcapError(f"cannot read extrinsics {p}: {exc}") from None
-    except json.JSONDecodeError as exc:
-        raise KnitcapError(f"{p}: not valid JSON ({exc.msg} at line {exc.lineno})") from None
-    return transform_from_dict(data, str(p))
+    data = read_json(path, what="extrinsics file")
+    return transform_from_dict(data, str(Path(path)))
 
 
 def save_extrinsics(transform: Transform, path: str | os.PathLike[str]) -> None:

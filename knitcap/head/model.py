@@ -34,7 +34,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from knitcap.errors import KnitcapError
-from knitcap.fileio import write_json_atomic
+from knitcap.fileio import read_json, write_json_atomic
 from knitcap.geometry.ellipsoid import Ellipsoid
 
 HEAD_SCHEMA = "knitcap.head/1"
@@ -150,18 +150,8 @@ class HeadModel:
 
 def load_head(path: str | os.PathLike[str]) -> HeadModel:
     """Read a ``knitcap.head/1`` file; any problem is a one-line :class:`KnitcapError`."""
-    p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise KnitcapError(f"head file not found: {p}") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise KnitcapError(f"cannot read head file {p}: {exc}") from None
-    try:
-        data = json.loads(text, parse_constant=lambda name: math.nan)
-    except json.JSONDecodeError as exc:
-        raise KnitcapError(f"{p}: not valid JSON ({exc.msg} at line {exc.lineno})") from None
-    return HeadModel.from_dict(data, source=str(p))
+    data = read_json(path, what="head file", parse_constant=lambda name: math.nan)
+    return HeadModel.from_dict(data, source=str(Path(path)))
 
 
 def head_json(head: HeadModel) -> str:
