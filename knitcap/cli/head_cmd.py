@@ -185,11 +185,17 @@ def fit_head_cmd(
     ),
     units: str = typer.Option("m", "--units", help="Units of a cloud file: m or mm."),
     back: str = typer.Option(
-        "silhouette",
+        "outline",
         "--back",
-        help="The unseen back of the head: silhouette (free space past the head; default) | prior "
-        "(head proportions) | both | no-return (the silhouette and the pixels without a reading) "
-        "| paper (b = c = 3/4 d_vert, not optimised).",
+        help="The unseen back of the head: outline (the head's outline in the image and the free "
+        "space past the head; default) | silhouette (the free space only) | prior (head proportions) "
+        "| both | no-return (the silhouette and the pixels without a reading) | paper (b = c = 3/4 "
+        "d_vert, not optimised).",
+    ),
+    outline_weight: float | None = typer.Option(
+        None,
+        "--outline-weight",
+        help="With --back outline: the weight of the outline's mean squared gap (default 0.125).",
     ),
     generations: int = typer.Option(30, "--generations", help="Active-CMA-ES generations."),
     popsize: int = typer.Option(8, "--popsize", help="Active-CMA-ES population (lambda)."),
@@ -261,7 +267,7 @@ def fit_head_cmd(
         max_points=max_points,
         seed=seed,
         face_toward=toward,
-        **back_options(back),
+        **back_options(back, outline_weight),
     )
     e = head.ellipsoid
     alpha, beta, gamma = (float(np.degrees(x)) for x in e.angles)

@@ -46,9 +46,14 @@ def study_head_fit_cmd(
     no_scan: bool = typer.Option(False, "--no-scan", help="Without the scan (procedural heads only)."),
     max_points: int = typer.Option(2000, "--max-points", help="Upper-head points CMA-ES evaluates."),
     back: str = typer.Option(
-        "silhouette",
+        "outline",
         "--back",
-        help="The unseen back: silhouette (default) | no-return | prior | both | paper.",
+        help="The unseen back: outline (default) | silhouette | no-return | prior | both | paper.",
+    ),
+    outline_weight: float | None = typer.Option(
+        None,
+        "--outline-weight",
+        help="With --back outline: the weight of the outline's mean squared gap (default 0.125).",
     ),
     cache: Path | None = typer.Option(
         None,
@@ -77,7 +82,7 @@ def study_head_fit_cmd(
     frames = check_int("--frames", frames, 1, 30)
     workers = check_int("--workers", workers, 1, 64)
     trials = check_int("--trials", trials, 2, 1000)
-    back_opts = back_options(back)
+    back_opts = back_options(back, outline_weight)
     which = check_choice("--which", which, ("report", "tuning"))
     scan_path = None if no_scan else (scan if scan is not None else default_scan_path())
     if scan is not None and not scan.exists():

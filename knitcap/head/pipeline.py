@@ -29,6 +29,7 @@ from knitcap.head.face import find_face
 from knitcap.head.heuristics import initial_ellipsoid
 from knitcap.head.model import HeadModel
 from knitcap.head.no_return import no_return_rays
+from knitcap.head.outline import OUTLINE_WEIGHT, outline_rays
 from knitcap.head.prior import ProportionPrior
 from knitcap.head.refine import refine_ellipsoid
 from knitcap.head.segment import segment_head
@@ -59,6 +60,8 @@ def fit_head(
     prior: ProportionPrior | None = None,
     silhouette: bool = True,
     no_return: bool = False,
+    outline: bool = True,
+    outline_weight: float = OUTLINE_WEIGHT,
     on_generation: Callable[[int, float], None] | None = None,
 ) -> HeadModel:
     """Fit the head ellipsoid to one depth cloud (paper §III). ``cloud`` is a :class:`PointCloud`
@@ -72,7 +75,10 @@ def fit_head(
     head (:mod:`knitcap.head.silhouette`); ``no_return``: with the silhouette, also keep it out of
     the rays of the pixels without a reading beside the head, and weigh every ray like
     :data:`knitcap.head.silhouette.RAY_WEIGHT` points (:mod:`knitcap.head.no_return`; off by
-    default: measured mixed on the tuning population, docs/results/head-fit-population.md)."""
+    default: measured mixed on the tuning population, docs/results/head-fit-population.md);
+    ``outline``: also make the ellipsoid touch the rays that graze the head's outline in the image,
+    weighted by ``outline_weight`` (:mod:`knitcap.head.outline`; on by default: it sizes the unseen
+    back of the head)."""
     t_start = time.perf_counter()
     pc = cloud if isinstance(cloud, PointCloud) else cloud_from_points(cloud)
     vp = pc.viewpoint if viewpoint is None else np.asarray(viewpoint, float)
@@ -115,10 +121,15 @@ def fit_head(
                 pts, pc.pixels, pc.image_shape, seg.head_index, vp, rng=np.random.default_rng([seed, 2])
             )
         free = free_space_rays(pts, seg.head_index, vp, rng=np.random.default_rng([seed, 1]), no_return=nr)
+    rim = None
+    if outline:
+        rim = outline_rays(
+            pts, seg.head_index, vp, pixels=pc.pixels, shape=pc.image_shape, rng=np.random.default_rng([seed, 3])
+        )
     ref = refine_ellipsoid(
         init.ellipsoid, sym.nose_tip, sub, generations=generations, popsize=popsize, seed=seed,
         on_generation=on_generation, prior=prior, free_space=free,
-        free_weight=RAY_WEIGHT if no_return else 1.0,
+        free_weight=RAY_WEIGHT if no_return else 1.0, outline=rim, outline_weight=outline_weight,
     )  # fmt: skip
     ell_fit = ref.ellipsoid
     rmsd = float(np.sqrt(np.mean(ell_fit.signed_distance(upper) ** 2)))
@@ -155,6 +166,8 @@ def fit_head(
             "prior": None if prior is None else prior.to_dict(),
             "silhouette_rays": 0 if free is None else len(free),
             "no_return_rays": 0 if free is None else len(nr),
+            "outline_rays": 0 if rim is None else len(rim),
+            "outline_weight": float(outline_weight) if outline else 0.0,
             "d_vert": init.d_vert,
             "timings_s": timings,
             "viewpoint": (back @ vp).tolist(),

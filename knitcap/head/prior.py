@@ -54,19 +54,30 @@ class ProportionPrior:
 DEFAULT_PRIOR = ProportionPrior(ratio_mean=0.80, ratio_sd=0.08, weight=1e-6)
 
 
-BACK_MODES = ("silhouette", "no-return", "prior", "both", "paper")
-"""How the unseen back of the head is sized: the silhouette's free space (the default), the
-proportion prior, both, or the paper's b = c = 3/4 d_vert (not optimised)."""
+BACK_MODES = ("outline", "silhouette", "no-return", "prior", "both", "paper")
+"""How the unseen back of the head is sized: the head's outline in the image together with the
+silhouette's free space (the default, :mod:`knitcap.head.outline`), the silhouette's free space
+alone, with the no-return pixels, the proportion prior, the prior and the free space, or the
+paper's b = c = 3/4 d_vert (not optimised)."""
+DEFAULT_BACK = "outline"
 
 
-def back_options(mode: str) -> dict[str, Any]:
-    """``fit_head`` keyword arguments for a :data:`BACK_MODES` mode."""
+def back_options(mode: str, outline_weight: float | None = None) -> dict[str, Any]:
+    """``fit_head`` keyword arguments for a :data:`BACK_MODES` mode; ``outline_weight`` (only with
+    "outline") replaces :data:`knitcap.head.outline.OUTLINE_WEIGHT`."""
+    from knitcap.checks import check_float
+
     if mode not in BACK_MODES:
         raise KnitcapError(f"--back must be one of {', '.join(BACK_MODES)}, got {mode!r}")
+    if outline_weight is not None and mode != "outline":
+        raise KnitcapError(f"--outline-weight is only used with --back outline, not --back {mode}")
     out: dict[str, Any] = {
-        "silhouette": mode in ("silhouette", "no-return", "both"),
+        "silhouette": mode in ("outline", "silhouette", "no-return", "both"),
         "prior": DEFAULT_PRIOR if mode in ("prior", "both") else None,
+        "outline": mode == "outline",
     }
     if mode == "no-return":  # the silhouette with the pixels without a reading (knitcap.head.no_return)
         out["no_return"] = True
+    if outline_weight is not None:
+        out["outline_weight"] = check_float("--outline-weight", outline_weight, 0.0, 100.0)
     return out

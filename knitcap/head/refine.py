@@ -9,7 +9,12 @@ alpha, beta stay at their initial values.
 Beyond the paper (issue 14, item 3): with a :class:`ProportionPrior`, b = c becomes a fifth
 variable, and the objective adds the prior's penalty on the head's proportion a / b (the unseen
 back of the head is then sized by the visible front, top and sides together with what heads are
-like, instead of by the height above the nose alone): see :mod:`knitcap.head.prior`.
+like, instead of by the height above the nose alone): see :mod:`knitcap.head.prior`. With an
+:class:`~knitcap.head.outline.Outline` (the default of :func:`knitcap.head.pipeline.fit_head`), b = c
+is free too and the objective adds the weighted mean squared gap between the ellipsoid and the rays
+that graze the head's outline (:mod:`knitcap.head.outline`); with a
+:class:`~knitcap.head.silhouette.FreeSpace`, the squared depths to which it crosses rays the camera
+saw past the head.
 
 Speed: a generation's lambda = 8 candidate ellipsoids are evaluated in one vectorised call of
 :func:`knitcap.geometry.distance.batch_ellipsoid_signed_distance` (Newton on Eberly's secular
@@ -28,6 +33,7 @@ from numpy.typing import ArrayLike, NDArray
 from knitcap.errors import KnitcapError
 from knitcap.geometry.distance import batch_ellipsoid_signed_distance
 from knitcap.geometry.ellipsoid import Ellipsoid
+from knitcap.head.outline import Outline
 from knitcap.head.prior import ProportionPrior
 from knitcap.head.silhouette import FreeSpace
 
@@ -100,12 +106,16 @@ def refine_ellipsoid(
     prior: ProportionPrior | None = None,
     free_space: FreeSpace | None = None,
     free_weight: float = 1.0,
+    outline: Outline | None = None,
+    outline_weight: float = 0.0,
 ) -> Refinement:
     """Active-CMA-ES (pycma, ``CMA_active``) on (a, gamma', C_v, C_w), minimising the mean squared
     distance of ``points`` (the upper-head points) from the ellipsoid (paper §III-B); with a
     ``prior`` or ``free_space``, also on b = c, plus the prior's penalty and the squared depths to
     which the ellipsoid's upper half crosses the free-space rays (each weighted like
-    ``free_weight`` points; :data:`knitcap.head.silhouette.RAY_WEIGHT` with the no-return rays). The
+    ``free_weight`` points; :data:`knitcap.head.silhouette.RAY_WEIGHT` with the no-return rays); with
+    an ``outline``, also on b = c, plus ``outline_weight`` times the mean squared gap between the
+    ellipsoid and the outline's rays (:mod:`knitcap.head.outline`). The
     variables are scaled by :data:`PARAM_SCALE`; ``sigma0`` is the initial step in those units."""
     import cma
 
@@ -114,7 +124,10 @@ def refine_ellipsoid(
         raise KnitcapError(f"too few upper-head points to fit the ellipsoid ({len(p)})")
     if generations < 0 or popsize < 2:
         raise KnitcapError("generations must be >= 0 and the population >= 2")
-    free_b = prior is not None or free_space is not None
+    if not (math.isfinite(outline_weight) and outline_weight >= 0):
+        raise KnitcapError(f"the outline's weight must be finite and >= 0, got {outline_weight}")
+    use_outline = outline is not None and len(outline) > 0 and outline_weight > 0
+    free_b = prior is not None or free_space is not None or use_outline
     x0 = np.array([initial.a, 0.0, 0.0, 0.0] + ([initial.b] if free_b else []))
     n_pts = len(p)
     scale = PARAM_SCALE[: len(x0)]
@@ -134,6 +147,9 @@ def refine_ellipsoid(
             if free_space is not None and len(free_space):
                 depth = free_space.penetration(*cand)
                 f[ok] += free_weight * np.sum(depth * depth, axis=1) / n_pts
+            if use_outline and outline is not None:
+                gap = outline.tangency(*cand)
+                f[ok] += outline_weight * np.mean(gap * gap, axis=1)
         return f
 
     f0 = float(evaluate(np.zeros((1, dim)))[0])
