@@ -53,6 +53,30 @@ def test_segment_finds_the_head_above_the_table_and_ignores_clutter():
     assert all(pts[i, 2] >= 0.44 - 0.28 - 1e-9 for i in got)
 
 
+def test_segment_keeps_a_head_cut_off_from_bigger_shoulders():
+    """A band of lost data under the chin (the stereo shadow) separates the head from the
+    shoulders, which are the bigger region: the head stacked on them is kept, clutter beside it
+    (as big as the head, but not over the shoulders) is not."""
+    rng = np.random.default_rng(14)
+    table = np.column_stack([rng.uniform(-0.6, 0.6, 40000), rng.uniform(-0.6, 0.6, 40000), np.zeros(40000)])
+    shoulders = np.column_stack(
+        [rng.uniform(-0.22, 0.22, 9000), rng.uniform(-0.08, 0.08, 9000), rng.uniform(0.05, 0.15, 9000)]
+    )
+    d = rng.normal(size=(4000, 3))
+    head = d / np.linalg.norm(d, axis=1, keepdims=True) * 0.09 + [0.0, 0.0, 0.30]
+    head = head[head[:, 2] > 0.18]  # nothing between 0.15 and 0.18: two regions
+    d = rng.normal(size=(len(head), 3))
+    clutter = d / np.linalg.norm(d, axis=1, keepdims=True) * 0.06 + [0.5, 0.45, 0.3]
+    pts = np.vstack([table, shoulders, head, clutter])
+    seg = segment_head(pts, viewpoint=[0.0, 0.9, 0.8])
+    got = set(seg.head_index.tolist())
+    n0 = 40000 + 9000
+    assert set(range(n0, n0 + len(head))) <= got  # the head, all of it
+    assert not got & set(range(n0 + len(head), len(pts)))  # no clutter
+    top = pts[n0 : n0 + len(head), 2].max()
+    assert all(pts[i, 2] >= top - 0.28 - 1e-9 for i in got)
+
+
 def test_segment_errors():
     with pytest.raises(KnitcapError, match="no head in the region of interest"):
         segment_head(RNG.normal(size=(1000, 3)), roi=(5, 6, 5, 6, 5, 6))

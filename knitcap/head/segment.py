@@ -5,7 +5,9 @@ The predefined area (region of interest) is a box in the fitting frame (+z up); 
 everything within ``max_range`` of the viewpoint above the supporting table, whose height is found
 as the densest horizontal slab of points. Connectivity is 26-neighbourhood on a voxel grid
 (``voxel`` metres, 1 cm by default). The head is the top ``head_height`` of the biggest region (the
-neck, base and table below it are cut off).
+neck, base and table below it are cut off), together with the sizeable regions stacked on it
+(:func:`stacked_regions`): a sensor that loses the data in the shadow under the chin (active
+stereo, holes) cuts the head off the shoulders, and the shoulders are then the biggest region.
 """
 
 from __future__ import annotations
@@ -92,6 +94,32 @@ def connected_regions(points: ArrayLike, voxel: float = 0.01) -> NDArray[np.intp
     return rank[lab]
 
 
+def stacked_regions(
+    points: ArrayLike, labels: ArrayLike, *, min_fraction: float = 0.2, min_points: int = 300
+) -> NDArray[np.intp]:
+    """The labels of the object the biggest region (label 0) belongs to: region 0 and every region
+    of at least ``min_fraction`` of its points (and ``min_points``) that rises above its top and
+    whose horizontal centre lies over it (within its x-y bounding box, 5 cm margin): a head cut off
+    from its shoulders by a band of lost data stands on them."""
+    p = np.asarray(points, float)
+    lab = np.asarray(labels, dtype=np.intp)
+    base = p[lab == 0]
+    if len(base) == 0:
+        return np.zeros(1, dtype=np.intp)
+    lo, hi = base[:, :2].min(axis=0) - 0.05, base[:, :2].max(axis=0) + 0.05
+    top = float(base[:, 2].max())
+    sizes = np.bincount(lab)
+    keep = [0]
+    for k in np.flatnonzero(sizes >= max(min_points, min_fraction * len(base))):
+        if k == 0:
+            continue
+        q = p[lab == k]
+        c = q[:, :2].mean(axis=0)
+        if float(q[:, 2].max()) > top and np.all(c >= lo) and np.all(c <= hi):
+            keep.append(int(k))
+    return np.array(keep, dtype=np.intp)
+
+
 def segment_head(
     points: ArrayLike,
     viewpoint: ArrayLike = (0.0, 0.0, 0.0),
@@ -103,8 +131,9 @@ def segment_head(
     head_height: float = 0.28,
     min_points: int = 300,
 ) -> Segmentation:
-    """Find the head points (paper §III-A): the biggest connected region in the region of interest,
-    cut to its top ``head_height`` metres. Raises :class:`KnitcapError` when there is no head."""
+    """Find the head points (paper §III-A): the biggest connected region in the region of interest
+    with the regions stacked on it (:func:`stacked_regions`), cut to its top ``head_height``
+    metres. Raises :class:`KnitcapError` when there is no head."""
     p = np.asarray(points, float)
     vp = np.asarray(viewpoint, float)
     if roi is not None:
@@ -125,7 +154,7 @@ def segment_head(
             f"no head in the region of interest: {len(roi_index)} points there (need {min_points}){hint}"
         )
     labels = connected_regions(p[roi_index], voxel)
-    region = roi_index[labels == 0]
+    region = roi_index[np.isin(labels, stacked_regions(p[roi_index], labels, min_points=min_points))]
     top = float(p[region, 2].max())
     head = region[p[region, 2] >= top - head_height]
     if len(head) < min_points:
