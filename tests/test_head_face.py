@@ -114,3 +114,60 @@ def test_threshold_separates_when_it_can():
     assert choose_threshold(np.array([0.8, 0.9]), np.array([0.1, 0.3])) == pytest.approx(0.55)
     t = choose_threshold(np.array([0.2, 0.8, 0.9]), np.array([0.1, 0.3]))
     assert t > 0.3  # a missed refusal costs twice a refused face
+
+
+def test_relief_removes_any_quadratic_surface():
+    """The relief NCC is blind to the convex curve every head has: a quadratic bowl added to a
+    window (or to the template) changes nothing, and a bowl alone has no relief to match."""
+    from knitcap.head.face import _relief
+    from knitcap.head.symmetry import _masked_ncc, nose_template
+
+    rng = np.random.default_rng(3)
+    t = nose_template()
+    rr, cc = np.mgrid[0 : t.shape[0], 0 : t.shape[1]].astype(float)
+    bowl = 0.004 * rr - 0.002 * cc - 3e-4 * (rr - 8) ** 2 - 2e-4 * (cc - 12) ** 2 + 1e-5 * rr * cc
+    win = t + 0.3 * bowl + rng.normal(0.0, 1e-4, t.shape)
+    win[rng.uniform(size=t.shape) < 0.2] = np.nan  # empty cells
+    a = _masked_ncc(_relief(win, t)[0][None], _relief(win, t)[1])[0]
+    b = _masked_ncc(_relief(win + bowl, t + 2 * bowl)[0][None], _relief(win + bowl, t + 2 * bowl)[1])[0]
+    assert a == pytest.approx(b, abs=1e-9) and a > 0.95
+    res, _ = _relief(bowl.copy(), t)
+    np.testing.assert_allclose(res, 0.0, atol=1e-12)
+    # the plain NCC of the bowl with the template is high: the reason for the relief cue
+    assert _masked_ncc(bowl[None], t)[0] > 0.3
+
+
+@pytest.mark.parametrize("sensor", ["kinect1", "d435"])
+def test_the_relief_cue_tells_a_face_from_the_back_of_a_head(mannequin, sensor):
+    pts, vp, f = _head_points(mannequin, 8.0, 6, sensor)
+    truth = _true_direction(f)
+    right = [c for c in face_candidates(pts, vp) if c.axis.d @ truth > math.cos(math.radians(8))]
+    assert right and max(c.cues["relief"] for c in right) > 0.6
+    pts, vp, f = _head_points(mannequin, 180.0, 6, sensor)
+    assert max(c.cues["relief"] for c in face_candidates(pts, vp)) < 0.45
+
+
+def test_the_profile_tip_is_not_the_noisiest_point_above_the_nose():
+    """A nose profile rising slowly from the bridge and falling steeply under the tip, with noise:
+    the frontmost cell (the noise maximum) lies above the tip on average; the tip read off the
+    profile's parabola (:func:`knitcap.head.face._profile_tip`) is closer in height."""
+    from knitcap.head.face import _profile_tip
+    from knitcap.head.symmetry import AxisCandidate, RangeImage
+
+    cell, n = 0.003, 80
+    tip_true = 40
+    t = (np.arange(n) - tip_true) * cell  # metres below the tip
+    shape = np.where(t < 0, 0.02 + t * 0.02 / 0.036 - 2.0 * t**2, 0.02 - 60.0 * t**2)
+    img = RangeImage(np.zeros((n, 3)), np.zeros((n, 3), dtype=np.intp), 0.0, np.zeros(3), cell, -cell, 0.0)
+    cand = AxisCandidate(0.1, 0.0, 3, img)  # axis through column 1 (s = 0)
+    rng = np.random.default_rng(0)
+    err_max, err_fit = [], []
+    for _ in range(200):
+        prof = shape + rng.normal(0.0, 0.0015, n)
+        tip = int(np.argmax(prof))
+        z_true = img.row_z(tip_true)
+        err_max.append(abs(img.row_z(tip) - z_true))
+        got = _profile_tip(img, cand, prof, tip, np.zeros(3))
+        err_fit.append(abs(got[2] - z_true))
+        assert got[0] == pytest.approx(float(prof[tip]))  # on the axis, at the profile's depth
+    assert np.mean(err_fit) < 0.75 * np.mean(err_max)

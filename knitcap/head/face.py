@@ -19,7 +19,14 @@ judged by the cues the geometry gives (:func:`axis_cues`):
   bridge to the temples (a convex skull stands in front of it);
 * ``tip_depth``: how far below the top of the head the tip lies, as the squared deviation from
   the usual 13 cm in units of 3 cm;
-* ``ncc``: the paper's nose-template NCC at the tip, one cue among the others;
+* ``ncc``: the paper's nose-template NCC at the tip, one cue among the others, on the range image
+  with its isolated empty cells filled (a 640 x 480 stereo or time-of-flight camera leaves about a
+  third of the 3 mm cells of a head at 1 m empty, and the raw template window then rarely has the
+  60 % of valid cells it needs: the cue was "no evidence" on most frames of the D435);
+* ``relief``: the same NCC after the best quadratic surface is taken out of the window and of the
+  template: the nose ridge and the eye sockets alone. The plain NCC is 0.5-0.8 on the back of a
+  head too (the template is a nose on a face that curves back, and a skull curves back); the
+  relief's is about 0.8 on faces and below about 0.3 on the back of a head;
 * ``angle``: the prior that the face is toward the camera within about +-60 degrees (§VII-A's
   set-up), as (angle / 60 degrees)^2.
 
@@ -30,8 +37,14 @@ degrees of the truth) ranks the candidates; a second
 logistic map (Platt scaling) of the chosen one's score, fitted on the same population, is the
 reported ``confidence``: the probability that the face found is the face.
 
+The nose tip of a candidate is read off the smoothed profile (its depth at the tip row, its height
+at the vertex of a parabola through the rows within 9 mm), not taken as the frontmost point of the
+cloud there: that point is a noise maximum, and it lies above the tip on a noisy sensor.
+
 Decision: the paper's choice (best NCC) stands where the paper is confident (NCC >= 0.83) and the
-evidence agrees that it is a face; otherwise the best-ranked candidate is taken. The fit is
+evidence agrees that it is a face; otherwise the best-ranked candidate is taken. On the paper's
+path, the profile's tip on the paper's axis replaces the template's nose where the two lie within
+``PAPER_TIP_AGREE`` of each other. The fit is
 refused only when the head is turned away (the face found is turned more than
 ``max_face_angle_deg`` from the camera, or the confidence that any candidate is a face is below
 ``min_confidence``: no face toward the camera) or when what was segmented is not a head (no
@@ -64,12 +77,16 @@ from knitcap.head.symmetry import (
 )
 
 FloatArray = NDArray[np.float64]
-CUES = ("measure", "prominence", "ridge", "nasion", "chin", "eyes", "tip_depth", "ncc", "angle")
+CUES = (
+    "measure", "prominence", "ridge", "nasion", "chin", "eyes", "tip_depth", "ncc", "relief", "angle",
+)  # fmt: skip
 #: The nose tip's usual depth below the top of the visible head and its spread (m): the cue is the
 #: squared standardised deviation from it.
 TIP_DEPTH = (0.13, 0.03)
 MODEL_PATH = Path(__file__).with_name("face_model.json")
 PAPER_MIN_NCC = 0.83
+#: On the paper's path, the profile's nose tip replaces the template's when they are this close (m).
+PAPER_TIP_AGREE = 0.015
 PRIOR_HALF_WIDTH_DEG = 60.0
 #: A face found further than this from the camera is a head turned away (degrees).
 MAX_FACE_ANGLE_DEG = 80.0
@@ -234,7 +251,8 @@ def axis_cues(
         eyes = np.nan
     eyes = float(eyes) if np.isfinite(eyes) else -0.01
     paper_ncc, paper_row = nose_along_axis(img, cand.q, template, tip_row0)
-    ncc_tip = _ncc_at(img, cand.q, template, tip_row0, tip)
+    ncc_tip = _ncc_at(smooth, cand.q, _smoothed(template), tip_row0, tip)
+    relief = _ncc_at(smooth, cand.q, _smoothed(template), tip_row0, tip, detrend=True)
     angle = 0.0 if toward is None else face_angle_deg(cand.d, toward, img.center)
     cues = {
         "measure": cand.measure,
@@ -245,6 +263,7 @@ def axis_cues(
         "eyes": float(np.clip(eyes, -0.02, 0.02)),
         "tip_depth": ((tip - top_row) * cell - TIP_DEPTH[0]) ** 2 / TIP_DEPTH[1] ** 2,
         "ncc": ncc_tip if ncc_tip > -1.0 else 0.0,  # no template window fits: no evidence either way
+        "relief": relief if relief > -1.0 else 0.0,
         "angle": (angle / PRIOR_HALF_WIDTH_DEG) ** 2,
     }
     try:
@@ -253,7 +272,32 @@ def axis_cues(
         nose = img.center + cand.s_axis * cand.e
         nose[2] = img.row_z(tip)
         cues["ridge"] = -0.05
+    else:
+        nose = _profile_tip(img, cand, prof, tip, nose)
     return FaceCandidate(cand, cues, nose, tip, paper_ncc, paper_row)
+
+
+def _profile_tip(img: Any, cand: AxisCandidate, prof: FloatArray, tip: int, point: FloatArray) -> FloatArray:
+    """The nose tip on the smoothed profile rather than the frontmost point: on the axis, at the
+    profile's depth at the tip row, and at the height of the vertex of the parabola through the
+    profile's rows within 9 mm of it (when it is a maximum within that band). The frontmost point
+    of a noisy cloud is a noise maximum: above the tip the ridge falls slowly and below it the
+    nose's underside steeply, so the noisiest maxima lie above the tip (3-13 mm too high on an
+    active-stereo camera seen from 45 degrees above). ``point`` when the profile has no value."""
+    if not np.isfinite(prof[tip]):
+        return point
+    out = img.center + cand.s_axis * cand.e + float(prof[tip]) * cand.d
+    out[2] = img.row_z(tip)
+    half = max(1, round(0.009 / img.cell))
+    rows = np.arange(tip - half, tip + half + 1)
+    rows = rows[(rows >= 0) & (rows < len(prof))]
+    vals = prof[rows]
+    ok = np.isfinite(vals)
+    if ok.sum() >= half + 2:
+        a2, a1, _ = np.polyfit(rows[ok] - tip, vals[ok], 2)
+        if a2 < 0:
+            out[2] = img.row_z(tip + float(np.clip(-a1 / (2 * a2), -half, half)))
+    return out
 
 
 def _plausible(x: float, high: float) -> float:
@@ -263,18 +307,45 @@ def _plausible(x: float, high: float) -> float:
     return float(max(x, -0.05)) if x <= high else -0.01
 
 
-def _ncc_at(img: Any, q: int, template: FloatArray, tip_row0: int, tip: int) -> float:
+def _ncc_at(
+    depth: FloatArray, q: int, template: FloatArray, tip_row0: int, tip: int, *, detrend: bool = False
+) -> float:
+    """The template NCC with the tip at row ``tip`` of the axis (half-column q) of ``depth``: the
+    range image smoothed and its isolated empty cells filled (:func:`_smoothed`), so that a sparse
+    image (a 640 x 480 stereo or time-of-flight camera leaves a third of the 3 mm cells of a head
+    at 1 m empty) is matched as a dense one; ``template`` is smoothed alike. With ``detrend``, the
+    NCC of what stands out of the best quadratic surface through the window (fitted to the window
+    and to the template alike, over the cells valid in the window): the relief of the nose ridge and
+    the eye sockets alone. The plain NCC is high on any convex patch (the template is a nose on a
+    face curving back, and the back of a head curves back too); the relief's is not."""
     from knitcap.head.symmetry import _masked_ncc
 
     th, tw = template.shape
     c0 = q // 2 - tw // 2
     r0 = tip - tip_row0
-    if c0 < 0 or c0 + tw > img.depth.shape[1] or r0 < 0 or r0 + th > img.depth.shape[0]:
+    if c0 < 0 or c0 + tw + 1 > depth.shape[1] or r0 < 0 or r0 + th > depth.shape[0]:
         return -1.0
-    win = img.depth[r0 : r0 + th, c0 : c0 + tw]
+    win = depth[r0 : r0 + th, c0 : c0 + tw]
     if q % 2:
-        win = 0.5 * (win + img.depth[r0 : r0 + th, c0 + 1 : c0 + 1 + tw])
+        win = 0.5 * (win + depth[r0 : r0 + th, c0 + 1 : c0 + 1 + tw])
+    if detrend:
+        win, template = _relief(win, template)
     return float(_masked_ncc(win[None], template)[0])
+
+
+def _relief(win: FloatArray, template: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """The residuals of ``win`` and ``template`` from their least-squares quadratic surfaces in
+    (row, column), fitted over the cells valid in ``win`` (NaN stays NaN)."""
+    ok = np.isfinite(win)
+    rr, cc = np.mgrid[0 : win.shape[0], 0 : win.shape[1]].astype(float)
+    rr, cc = rr / win.shape[0] - 0.5, cc / win.shape[1] - 0.5
+    basis = np.stack([np.ones_like(rr), rr, cc, rr * rr, cc * cc, rr * cc], axis=-1)
+    if ok.sum() < 2 * basis.shape[-1]:
+        return win, template
+    a = basis[ok]
+    coef, *_ = np.linalg.lstsq(a, np.stack([win[ok], template[ok]], axis=1), rcond=None)
+    fit = basis @ coef
+    return win - fit[..., 0], template - fit[..., 1]
 
 
 # ---------------------------------------------------------------------------------------- the model
@@ -431,7 +502,11 @@ def find_face(
             f"(more than {max_face_angle_deg:.0f}; confidence {confidence:.2f})"
         )
     if method == "paper":
+        # the paper's axis and nose; the nose refined to the profile's tip on that axis where the
+        # two agree (the template's row is the best match of a whole window, not the tip itself)
         nose = nose_on_axis(p, c.axis, c.paper_row)
+        if np.linalg.norm(c.nose_tip - nose) <= PAPER_TIP_AGREE:
+            nose = c.nose_tip
     else:
         nose = c.nose_tip
     point = c.axis.image.center + c.axis.s_axis * c.axis.e

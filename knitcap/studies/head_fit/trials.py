@@ -138,6 +138,7 @@ def face_candidate_rows(
     from knitcap.head.cloud_io import cloud_from_points
     from knitcap.head.face import face_candidates
     from knitcap.head.segment import segment_head
+    from knitcap.head.symmetry import nose_on_axis
 
     f, pts = render(subject, placement, sensor, cache=cache)
     _, nose_true, v_true = _truth_in_world(subject, f.mesh2world)
@@ -150,6 +151,11 @@ def face_candidate_rows(
     rows = []
     for k, c in enumerate(cands):
         nose_err = 1000 * float(np.linalg.norm(c.nose_tip - nose_true))
+        try:  # the nose the paper's path takes on this axis (its best template row)
+            paper_nose = nose_on_axis(pc.points[seg.head_index], c.axis, c.paper_row)
+            paper_err = 1000 * float(np.linalg.norm(paper_nose - nose_true))
+        except KnitcapError:
+            paper_err = math.nan
         head_err = heading_error_deg(c.axis.d, v_true)
         right = (not placement.away) and nose_err <= 15.0 and head_err <= 10.0
         rows.append(
@@ -162,6 +168,7 @@ def face_candidate_rows(
                 "candidate": k,
                 "right": right,
                 "nose_error_mm": nose_err,
+                "paper_nose_error_mm": paper_err,
                 "heading_error_deg": head_err,
                 "paper_ncc": c.paper_ncc,
                 **c.cues,
