@@ -47,6 +47,10 @@ IntArray = NDArray[np.int64]
 OUTLINE_WEIGHT = 0.125
 #: A reading this much (m) further than the head's centroid is background seen past the head.
 BEHIND = 0.05
+#: The head's image region is closed by this many pixels before its border is taken: a sensor's
+#: lost data (a hole of up to 12 px radius at the rim) cuts notches into the outline, whose floors
+#: would pass for the outline and shrink the fit (as :mod:`knitcap.head.no_return` found).
+CLOSE_PX = 20
 #: At most this many outline rays (a seeded subsample).
 MAX_RAYS = 600
 
@@ -134,7 +138,7 @@ def outline_rays(
     *,
     pixels: ArrayLike | None = None,
     shape: tuple[int, int] | None = None,
-    close_px: int = 6,
+    close_px: int = CLOSE_PX,
     ring_px: int = 2,
     max_rays: int = MAX_RAYS,
     rng: np.random.Generator | None = None,
