@@ -38,7 +38,8 @@ def test_mannequin_fit_matches_the_ground_truth(mannequin):
     assert abs(math.degrees(beta)) < 0.5  # beta = 0 initially (§III-A); gamma' about a tilted w adds a little
     assert abs(math.degrees(alpha)) < 10.0
     assert np.linalg.norm(head.nose_tip - truth.nose_tip) < 0.008
-    assert math.degrees(math.acos(abs(head.symmetry_plane[1] @ truth.symmetry_plane[1]))) < 4.0  # the same angle
+    plane_angle = math.degrees(math.acos(abs(head.symmetry_plane[1] @ truth.symmetry_plane[1])))
+    assert plane_angle < 4.0  # the same angle
     assert e.a == pytest.approx(0.075, abs=0.005)
     assert e.b == e.c
     assert e.b == pytest.approx(0.10, abs=0.015)

@@ -123,9 +123,8 @@ def fit_head(
         free = free_space_rays(pts, seg.head_index, vp, rng=np.random.default_rng([seed, 1]), no_return=nr)
     rim = None
     if outline:
-        rim = outline_rays(
-            pts, seg.head_index, vp, pixels=pc.pixels, shape=pc.image_shape, rng=np.random.default_rng([seed, 3])
-        )
+        rim_rng = np.random.default_rng([seed, 3])
+        rim = outline_rays(pts, seg.head_index, vp, pixels=pc.pixels, shape=pc.image_shape, rng=rim_rng)
     ref = refine_ellipsoid(
         init.ellipsoid, sym.nose_tip, sub, generations=generations, popsize=popsize, seed=seed,
         on_generation=on_generation, prior=prior, free_space=free,
