@@ -40,6 +40,8 @@ def test_render_then_fit_writes_the_head_file(rendered, capsys):
                 "rmsd_upper_head", "rmsd_history"):  # fmt: skip
         assert key in data
     assert len(data["rmsd_history"]) == 31
+    assert data["fit"]["outline_rays"] > 100  # the default --back outline found the head's outline
+    assert "rays graze the head" in capsys.readouterr().out
     assert np.linalg.norm(head.ellipsoid.center - [0.05, 0.0, 0.0]) < 0.02
     assert (
         head.ellipsoid.v[1] > 0.9

@@ -288,13 +288,31 @@ def fit_head_cmd(
         f"over {fit['n_upper_head_points']} points "
         f"({fit['n_head_points']} head points; {fit['timings_s']['total']:.2f} s)"
     )
+    if fit.get("outline_rays"):
+        print(f"  outline     {fit['outline_rays']} rays graze the head (--back outline)")
     if history_target is not None:
         rows = ["generation,rmsd_m"] + [f"{i},{v:.9g}" for i, v in enumerate(head.extra["rmsd_history"])]
         history_target.write_text("\n".join(rows) + "\n")
         status(f"wrote {history_target.display}")
     if figure is not None:
+        from knitcap.head.outline import outline_rays
         from knitcap.head.plot import plot_head_fit
+        from knitcap.head.segment import segment_head
 
+        rim = None
+        if fit.get("outline_rays"):  # the outline the fit used, every ray of it (fitting frame)
+            seg = segment_head(pc.points, pc.viewpoint, roi=box)
+            rim = (
+                outline_rays(
+                    pc.points,
+                    seg.head_index,
+                    pc.viewpoint,
+                    pixels=pc.pixels,
+                    shape=pc.image_shape,
+                    max_rays=10**6,
+                ).ends
+                @ pc.cloud2fit
+            )
         with figure.writing() as tmp:
-            plot_head_fit(head, pc.points @ pc.cloud2fit, tmp)
+            plot_head_fit(head, pc.points @ pc.cloud2fit, tmp, outline=rim)
         status(f"wrote {figure.display}")

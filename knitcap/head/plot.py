@@ -42,9 +42,11 @@ def plot_head_fit(
     max_points: int = 6000,
     margin: float = 0.05,
     title: str | None = None,
+    outline: ArrayLike | None = None,
 ) -> None:
     """Write a Fig. 4-style figure: ``points`` (world frame) near the head with the ellipsoid and
-    its axes, one panel per view."""
+    its axes, one panel per view; ``outline``: the head's outline points (:mod:`knitcap.head.outline`,
+    the same frame), drawn as red dots: where the fit's outline should touch them."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -60,6 +62,7 @@ def plot_head_fit(
     p = p[near]
     if len(p) > max_points:
         p = p[np.random.default_rng(0).choice(len(p), max_points, replace=False)]
+    rim = None if outline is None else np.asarray(outline, float).reshape(-1, 3)
     fig, axes = plt.subplots(1, len(views), figsize=(4.2 * len(views), 4.6))
     axes = np.atleast_1d(axes)
     lines = []
@@ -91,6 +94,9 @@ def plot_head_fit(
         if head.nose_tip is not None:
             n = head.nose_tip - e.center
             ax.plot([n @ right], [n @ up], "o", color="orange", ms=4)
+        if rim is not None and len(rim):
+            ax.plot((rim - e.center) @ right, (rim - e.center) @ up, ".", color="red", ms=1.5,
+                    label="outline points")  # fmt: skip
         ax.set_title(name)
         ax.set_aspect("equal")
         ax.set_xlabel("m")
