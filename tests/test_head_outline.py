@@ -196,5 +196,5 @@ def test_the_fit_uses_the_outline_of_organised_and_unorganised_clouds():
     assert organised.extra["fit"]["outline_rays"] > 100
     assert loose.extra["fit"]["outline_rays"] > 100
     assert off.extra["fit"]["outline_rays"] == 0
-    assert abs(organised.ellipsoid.b - loose.ellipsoid.b) < 0.004
-    assert abs(organised.ellipsoid.a - loose.ellipsoid.a) < 0.003
+    assert abs(organised.ellipsoid.b - loose.ellipsoid.b) < 0.002  # measured: 0.06 mm
+    assert abs(organised.ellipsoid.a - loose.ellipsoid.a) < 0.002
