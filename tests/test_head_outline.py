@@ -198,3 +198,42 @@ def test_the_fit_uses_the_outline_of_organised_and_unorganised_clouds():
     assert off.extra["fit"]["outline_rays"] == 0
     assert abs(organised.ellipsoid.b - loose.ellipsoid.b) < 0.002  # measured: 0.06 mm
     assert abs(organised.ellipsoid.a - loose.ellipsoid.a) < 0.002
+
+
+def test_without_a_viewpoint_no_rays_from_the_camera_are_used(tmp_path, capsys):
+    """A cloud with no viewpoint: the outline and the free space would be rays from a made-up camera
+    (the origin), so the fit uses neither, and the CLI says so in one line."""
+    from knitcap.cli import main
+    from knitcap.head.cloud_io import cloud_from_points
+    from knitcap.head.mannequin import mannequin_mesh
+    from knitcap.head.pipeline import fit_head
+    from knitcap.head.scene import render_scene
+
+    f = render_scene(mannequin_mesh(table=True), head_position=(0.0, 0.0, 0.0), yaw_deg=5.0, seed=2).frame
+    flat = f.points.reshape(-1, 3)
+    flat = flat[np.all(np.isfinite(flat), axis=1)]
+    head = fit_head(cloud_from_points(flat), generations=4)
+    assert head.extra["fit"]["outline_rays"] == 0
+    assert head.extra["fit"]["silhouette_rays"] == 0
+    path = tmp_path / "noview.npy"
+    np.save(path, flat)
+    capsys.readouterr()
+    assert main(["fit-head", str(path), "--out", str(tmp_path / "h.json"), "--generations", "4"]) == 0
+    err = capsys.readouterr().err
+    assert "no viewpoint" in err and "--viewpoint" in err
+    assert (
+        main(
+            [
+                "fit-head",
+                str(path),
+                "--out",
+                str(tmp_path / "p.json"),
+                "--generations",
+                "4",
+                "--back",
+                "paper",
+            ]
+        )
+        == 0
+    )
+    assert "no viewpoint" not in capsys.readouterr().err

@@ -259,6 +259,17 @@ def fit_head_cmd(
     )
     for w in pc.warnings:
         _warn(w)
+    if not pc.viewpoint_known and back in ("outline", "silhouette", "no-return", "both"):
+        _warn(
+            f"{pc.source}: no viewpoint (the camera's position) in the cloud or on the command line, so "
+            f"--back {back} has no rays from the camera to use"
+            + (
+                " (only the prior sizes the back)"
+                if back == "both"
+                else " (the paper's b = c = 3/4 d_vert sizes the back)"
+            )
+            + "; give --viewpoint X,Y,Z"
+        )
     head = fit_head(
         pc,
         roi=box,

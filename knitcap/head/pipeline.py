@@ -78,7 +78,8 @@ def fit_head(
     default: measured mixed on the tuning population, docs/results/head-fit-population.md);
     ``outline``: also make the ellipsoid touch the rays that graze the head's outline in the image,
     weighted by ``outline_weight`` (:mod:`knitcap.head.outline`; on by default: it sizes the unseen
-    back of the head)."""
+    back of the head). The silhouette and the outline need the camera's position: without a known
+    viewpoint neither is used."""
     t_start = time.perf_counter()
     pc = cloud if isinstance(cloud, PointCloud) else cloud_from_points(cloud)
     vp = pc.viewpoint if viewpoint is None else np.asarray(viewpoint, float)
@@ -115,14 +116,16 @@ def fit_head(
     t = time.perf_counter()
     free = None
     nr = np.zeros((0, 3))
-    if silhouette:
+    # the free space and the outline are rays from the camera: without its position there are none
+    # (the paper's b = c = 3/4 d_vert then sizes the back)
+    if silhouette and known:
         if no_return:
             nr = no_return_rays(
                 pts, pc.pixels, pc.image_shape, seg.head_index, vp, rng=np.random.default_rng([seed, 2])
             )
         free = free_space_rays(pts, seg.head_index, vp, rng=np.random.default_rng([seed, 1]), no_return=nr)
     rim = None
-    if outline:
+    if outline and known:
         rim_rng = np.random.default_rng([seed, 3])
         rim = outline_rays(pts, seg.head_index, vp, pixels=pc.pixels, shape=pc.image_shape, rng=rim_rng)
     ref = refine_ellipsoid(
@@ -166,7 +169,7 @@ def fit_head(
             "silhouette_rays": 0 if free is None else len(free),
             "no_return_rays": 0 if free is None else len(nr),
             "outline_rays": 0 if rim is None else len(rim),
-            "outline_weight": float(outline_weight) if outline else 0.0,
+            "outline_weight": float(outline_weight) if rim is not None else 0.0,
             "d_vert": init.d_vert,
             "timings_s": timings,
             "viewpoint": (back @ vp).tolist(),
