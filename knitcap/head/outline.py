@@ -39,6 +39,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from knitcap.geometry.rays import nearest_on_rays
+
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
@@ -70,16 +72,10 @@ class Outline:
         semi-axes) and each ray (m): (k, m); > 0 the ray misses the ellipsoid, < 0 it crosses it; 0
         where the ray's point nearest the centre (in scaled coordinates) is not in the upper back
         quarter (local z >= 0: above the centre; local y <= 0: behind it, away from the face)."""
-        o = np.einsum("kj,kji->ki", self.origin[None] - centers, rots)  # the camera, each local frame
-        d_world = self.ends - self.origin
-        d_world = d_world / np.linalg.norm(d_world, axis=1, keepdims=True)
-        d = np.einsum("mj,kji->kmi", d_world, rots)  # (k, m, 3)
-        inv = 1.0 / axes[:, None, :]
-        os_ = o[:, None, :] * inv
-        ds = d * inv
-        t = -np.sum(os_ * ds, axis=2) / np.sum(ds * ds, axis=2)
-        q = o[:, None, :] + t[..., None] * d  # the ray's point nearest the centre (scaled metric)
-        s = np.linalg.norm(os_ + t[..., None] * ds, axis=2)
+        d = self.ends - self.origin
+        _, q, s, _ = nearest_on_rays(
+            self.origin, d / np.linalg.norm(d, axis=1, keepdims=True), centers, rots, axes
+        )
         gap = np.linalg.norm(q, axis=2) * (1.0 - 1.0 / np.maximum(s, 1e-9))
         return np.where((q[..., 2] >= 0.0) & (q[..., 1] <= 0.0), gap, 0.0)
 

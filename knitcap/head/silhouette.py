@@ -19,6 +19,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from knitcap.geometry.rays import nearest_on_rays
+
 FloatArray = NDArray[np.float64]
 #: How much each free-space ray counts in the refinement's objective with the no-return rays
 #: (``--back no-return``), in points (the squared depth to which a candidate crosses a ray,
@@ -44,19 +46,11 @@ class FreeSpace:
     def penetration(self, centers: FloatArray, rots: FloatArray, axes: FloatArray) -> FloatArray:
         """Depth (m, >= 0) to which each candidate ellipsoid's upper half (local z >= 0) reaches into
         each ray: (k, m). Zero for rays that it does not cross."""
-        o = np.einsum("kj,kji->ki", self.origin[None] - centers, rots)  # (k, 3) camera in each frame
         d_world = self.ends - self.origin  # (m, 3)
         length = np.linalg.norm(d_world, axis=1)
-        d = np.einsum("mj,kji->kmi", d_world / length[:, None], rots)  # (k, m, 3)
-        inv = 1.0 / axes[:, None, :]  # (k, 1, 3)
-        os_ = o[:, None, :] * inv  # scaled origin
-        ds = d * inv  # scaled direction
-        a = np.sum(ds * ds, axis=2)
-        b = np.sum(os_ * ds, axis=2)
-        t_star = np.clip(-b / a, 0.0, np.maximum(length - END_MARGIN, 0.0)[None, :])
-        p = os_ + t_star[..., None] * ds  # scaled closest-to-centre point on the segment
-        s = np.sqrt(np.sum(p * p, axis=2))
-        upper = (o[:, None, 2] + t_star * d[..., 2]) >= 0.0
+        t_max = np.maximum(length - END_MARGIN, 0.0)
+        _, q, s, _ = nearest_on_rays(self.origin, d_world / length[:, None], centers, rots, axes, t_max=t_max)
+        upper = q[..., 2] >= 0.0
         depth = np.where((s < 1.0) & upper, (1.0 - s) * np.min(axes, axis=1)[:, None], 0.0)
         return depth
 
