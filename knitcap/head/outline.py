@@ -45,7 +45,8 @@ FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
 #: Weight of the outline's mean squared gap against the upper-head points' mean squared distance.
-#: Chosen on the tuning population among 0.0625, 0.125 and 0.25 (docs/results/head-fit-population.md).
+#: Chosen on the tuning population against 0.25 (and 0.0625, tried when the whole upper half counted;
+#: docs/head-model.md).
 OUTLINE_WEIGHT = 0.125
 #: A reading this much (m) further than the head's centroid is background seen past the head.
 BEHIND = 0.05
