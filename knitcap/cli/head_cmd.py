@@ -311,7 +311,8 @@ def fit_head_cmd(
         from knitcap.head.segment import segment_head
 
         rim = None
-        if fit.get("outline_rays"):  # the outline the fit used, every ray of it (fitting frame)
+        # the whole outline the fit drew its (at most 600) rays from, in the fitting frame
+        if fit.get("outline_rays"):
             seg = segment_head(pc.points, pc.viewpoint, roi=box)
             rim = (
                 outline_rays(
