@@ -31,6 +31,7 @@ def run(repeats: int = 5, subsample_sizes: tuple[int, ...] = (500, 1000, 2000, 1
     importlib.import_module("cma")  # timed: the cold-start cost of the first fit
     import_cma_s = time.perf_counter() - t0
     from knitcap.head.cloud_io import cloud_from_points
+    from knitcap.head.fit_defaults import GENERATIONS, MAX_POINTS
     from knitcap.head.mannequin import mannequin_mesh
     from knitcap.head.pipeline import fit_head
     from knitcap.head.scene import render_scene
@@ -67,7 +68,8 @@ def run(repeats: int = 5, subsample_sizes: tuple[int, ...] = (500, 1000, 2000, 1
     return {
         "benchmark": "head_fit",
         "what": "one 640x480 mannequin frame (kinect1 and d435, 0.9 m, 45 deg) to a fitted head: "
-        "segmentation, face by evidence, tilt, initialisation, 30 generations of lambda 8",
+        "segmentation, face by evidence, tilt, initialisation, refinement with the defaults "
+        f"({GENERATIONS} generations of lambda 8 on at most {MAX_POINTS} points)",
         "repeats": repeats,
         "frames": len(frames),
         "fit_wall_s": {"mean": statistics.mean(wall), "max": max(wall), "min": min(wall)},

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from knitcap.cli import main
+from knitcap.head.fit_defaults import GENERATIONS
 from knitcap.head.model import load_head
 
 
@@ -39,7 +40,7 @@ def test_render_then_fit_writes_the_head_file(rendered, capsys):
     for key in ("center", "rotation", "semi_axes", "alpha", "beta", "gamma", "nose_tip", "symmetry_plane",
                 "rmsd_upper_head", "rmsd_history"):  # fmt: skip
         assert key in data
-    assert len(data["rmsd_history"]) == 31
+    assert len(data["rmsd_history"]) == GENERATIONS + 1 == data["fit"]["generations"] + 1
     assert data["fit"]["outline_rays"] > 100  # the default --back outline found the head's outline
     assert "rays graze the head" in capsys.readouterr().out
     assert np.linalg.norm(head.ellipsoid.center - [0.05, 0.0, 0.0]) < 0.02

@@ -11,6 +11,8 @@ import typer
 from knitcap.cli.app import app
 from knitcap.errors import KnitcapError
 from knitcap.fileio import Format
+from knitcap.head.fit_defaults import GENERATIONS
+from knitcap.head.fit_defaults import MAX_POINTS as MAX_POINTS_DEFAULT
 
 #: Upper bounds of the size options (no typo passes them).
 MAX_GENERATIONS = 1000
@@ -197,9 +199,13 @@ def fit_head_cmd(
         "--outline-weight",
         help="With --back outline: the weight of the outline's mean squared gap (default 0.125).",
     ),
-    generations: int = typer.Option(30, "--generations", help="Active-CMA-ES generations."),
+    generations: int = typer.Option(
+        GENERATIONS, "--generations", help="Active-CMA-ES generations (paper: 30)."
+    ),
     popsize: int = typer.Option(8, "--popsize", help="Active-CMA-ES population (lambda)."),
-    max_points: int = typer.Option(2000, "--max-points", help="Upper-head points CMA-ES evaluates."),
+    max_points: int = typer.Option(
+        MAX_POINTS_DEFAULT, "--max-points", help="Upper-head points CMA-ES evaluates."
+    ),
     seed: int = typer.Option(1, "--seed", help="Seed of CMA-ES and of the point subsample."),
     plot: Path | None = typer.Option(None, "--plot", help="Also write a Fig. 4-style figure (.png)."),
     history: Path | None = typer.Option(None, "--history", help="Also write the RMSD per generation (.csv)."),

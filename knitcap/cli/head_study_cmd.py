@@ -11,6 +11,7 @@ import typer
 
 from knitcap.cli.app import study_app
 from knitcap.errors import KnitcapError
+from knitcap.head.fit_defaults import GENERATIONS, MAX_POINTS
 
 
 def _warn(message: str) -> None:
@@ -39,12 +40,14 @@ def study_head_fit_cmd(
     workers: int = typer.Option(2, "--workers", help="Local worker processes (population)."),
     trials: int = typer.Option(10, "--trials", help="Placements per head (paper experiment: 10)."),
     seed: int = typer.Option(0, "--seed", help="Seed of the placements, the noise and CMA-ES."),
-    generations: int = typer.Option(30, "--generations", help="Active-CMA-ES generations (paper: 30)."),
+    generations: int = typer.Option(
+        GENERATIONS, "--generations", help="Active-CMA-ES generations (paper: 30)."
+    ),
     scan: Path | None = typer.Option(
         None, "--scan", help="The real scan (default: ../shared/data/heads/...)."
     ),
     no_scan: bool = typer.Option(False, "--no-scan", help="Without the scan (procedural heads only)."),
-    max_points: int = typer.Option(2000, "--max-points", help="Upper-head points CMA-ES evaluates."),
+    max_points: int = typer.Option(MAX_POINTS, "--max-points", help="Upper-head points CMA-ES evaluates."),
     back: str = typer.Option(
         "outline",
         "--back",

@@ -26,6 +26,7 @@ from knitcap.errors import KnitcapError
 from knitcap.geometry.ellipsoid import Ellipsoid
 from knitcap.head.cloud_io import PointCloud, cloud_from_points
 from knitcap.head.face import find_face
+from knitcap.head.fit_defaults import GENERATIONS, MAX_POINTS
 from knitcap.head.heuristics import initial_ellipsoid
 from knitcap.head.model import HeadModel
 from knitcap.head.no_return import no_return_rays
@@ -51,9 +52,9 @@ def fit_head(
     *,
     viewpoint: ArrayLike | None = None,
     roi: tuple[float, float, float, float, float, float] | None = None,
-    generations: int = 30,
+    generations: int = GENERATIONS,
     popsize: int = 8,
-    max_points: int = 2000,
+    max_points: int = MAX_POINTS,
     seed: int = 1,
     frame_id: str | None = None,
     face_toward: ArrayLike | None = None,

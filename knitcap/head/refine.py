@@ -33,6 +33,7 @@ from numpy.typing import ArrayLike, NDArray
 from knitcap.errors import KnitcapError
 from knitcap.geometry.distance import batch_ellipsoid_signed_distance
 from knitcap.geometry.ellipsoid import Ellipsoid
+from knitcap.head.fit_defaults import GENERATIONS
 from knitcap.head.outline import Outline
 from knitcap.head.prior import ProportionPrior
 from knitcap.head.silhouette import FreeSpace
@@ -98,7 +99,7 @@ def refine_ellipsoid(
     nose_tip: ArrayLike,
     points: ArrayLike,
     *,
-    generations: int = 30,
+    generations: int = GENERATIONS,
     popsize: int = 8,
     sigma0: float = 1.0,
     seed: int = 1,

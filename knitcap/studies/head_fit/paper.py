@@ -46,6 +46,7 @@ from numpy.typing import NDArray
 from knitcap.errors import KnitcapError
 from knitcap.fileio import write_bytes_atomic, write_json_atomic
 from knitcap.geometry.ellipsoid import Ellipsoid
+from knitcap.head.fit_defaults import GENERATIONS, MAX_POINTS
 
 FloatArray = NDArray[np.float64]
 
@@ -195,7 +196,8 @@ class HeadFitTrial:
 
 
 def run_trial(subject: HeadSubject, trial: int, yaw_deg: float, xy: tuple[float, float], *, seed: int,
-              generations: int = 30, max_points: int = 2000) -> tuple[HeadFitTrial, Any, Any]:  # fmt: skip
+              generations: int = GENERATIONS,
+              max_points: int = MAX_POINTS) -> tuple[HeadFitTrial, Any, Any]:  # fmt: skip
     """Render one placement of ``subject`` and fit it; returns the trial, the head and the frame."""
     from knitcap.head.cloud_io import cloud_from_points
     from knitcap.head.pipeline import fit_head
@@ -315,9 +317,9 @@ def run_head_fit_study(
     *,
     trials: int = 10,
     seed: int = 0,
-    generations: int = 30,
+    generations: int = GENERATIONS,
     scan_path: str | os.PathLike[str] | None = None,
-    max_points: int = 2000,
+    max_points: int = MAX_POINTS,
     progress: bool = False,
 ) -> HeadFitStudy:
     """Run the §VII-A experiment; write ``head-fit-trials.csv``, ``head-fit-summary.json``,

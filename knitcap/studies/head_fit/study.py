@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from knitcap.errors import KnitcapError
+from knitcap.head.fit_defaults import GENERATIONS
 from knitcap.studies.head_fit.population import SENSORS, mannequin_specs, placements, scan_specs
 from knitcap.studies.head_fit.subjects import MannequinSpec, ScanSpec, build_subject
 
@@ -33,7 +34,7 @@ class PopulationSettings:
     placements: int = 10
     away: int = 2
     sensors: tuple[str, ...] = SENSORS
-    generations: int = 30
+    generations: int = GENERATIONS
     frames: int = 1
     workers: int = 2
     scan_path: str | None = None

@@ -11,6 +11,7 @@ import numpy as np
 
 from knitcap.errors import KnitcapError
 from knitcap.head.camera import DepthFrame
+from knitcap.head.fit_defaults import GENERATIONS
 from knitcap.studies.head_fit.cache import StudyCache, frame_key
 from knitcap.studies.head_fit.population import Placement
 from knitcap.studies.head_fit.subjects import Subject, heading_error_deg, punch_holes
@@ -78,7 +79,7 @@ def run_population_trial(
     sensor: str,
     *,
     frames: int = 1,
-    generations: int = 30,
+    generations: int = GENERATIONS,
     fit_options: dict[str, Any] | None = None,
     cache: StudyCache | None = None,
 ) -> dict[str, Any]:
