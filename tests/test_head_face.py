@@ -3,14 +3,16 @@ and the model's fitting maths against independent computations."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
 import pytest
 
+import knitcap.head.face as face_mod
 from knitcap.errors import KnitcapError
 from knitcap.head.cloud_io import cloud_from_points
-from knitcap.head.face import CUES, default_face_model, face_candidates, find_face
+from knitcap.head.face import CUES, MIN_RIDGE, default_face_model, face_candidates, find_face
 from knitcap.head.mannequin import MannequinShape, mannequin_mesh
 from knitcap.head.scene import render_scene
 from knitcap.head.segment import segment_head
@@ -171,3 +173,26 @@ def test_the_profile_tip_is_not_the_noisiest_point_above_the_nose():
         err_fit.append(abs(got[2] - z_true))
         assert got[0] == pytest.approx(float(prof[tip]))  # on the axis, at the profile's depth
     assert np.mean(err_fit) < 0.75 * np.mean(err_max)
+
+
+def _with_ridge(cands, ridges):
+    return [dataclasses.replace(c, cues={**c.cues, "ridge": r}) for c, r in zip(cands, ridges, strict=True)]
+
+
+def test_a_candidate_with_nothing_standing_out_is_never_the_face(mannequin, monkeypatch):
+    """The ridge gate (MIN_RIDGE): the model's favourite, its ridge set flat, loses to the others;
+    with every ridge flat the head is refused, saying why, whatever the model scores."""
+    pts, vp, _ = _head_points(mannequin, 0.0, 3)
+    cands = face_candidates(pts, vp)
+    fm = default_face_model()
+    logits = fm.logit(np.stack([c.vector() for c in cands]))
+    top = int(np.argmax(logits))
+    flat = [c.cues["ridge"] if i != top else MIN_RIDGE for i, c in enumerate(cands)]
+    monkeypatch.setattr(face_mod, "face_candidates", lambda *a, **k: _with_ridge(cands, flat))
+    face = find_face(pts, vp)
+    chosen = [i for i, c in enumerate(face.candidates) if np.allclose(c.axis.d, face.symmetry.v)]
+    assert top not in chosen
+    assert face.scores[top] == 0.0
+    monkeypatch.setattr(face_mod, "face_candidates", lambda *a, **k: _with_ridge(cands, [-0.01] * len(cands)))
+    with pytest.raises(KnitcapError, match="stand out of the surface beside it"):
+        find_face(pts, vp)

@@ -41,6 +41,10 @@ The nose tip of a candidate is read off the smoothed profile (its depth at the t
 at the vertex of a parabola through the rows within 9 mm), not taken as the frontmost point of the
 cloud there: that point is a noise maximum, and it lies above the tip on a noisy sensor.
 
+A candidate whose tip does not stand out of the surface 21 mm either side at all (``ridge`` <=
+:data:`MIN_RIDGE`: no nose, not even a skull's curve) is never the face, whatever the model scores:
+the quadratic model is fitted where faces are, and beyond them it can extrapolate.
+
 Decision: the paper's choice (best NCC) stands where the paper is confident (NCC >= 0.83) and the
 evidence agrees that it is a face; otherwise the best-ranked candidate is taken. On the paper's
 path, the profile's tip on the paper's axis replaces the template's nose where the two lie within
@@ -85,11 +89,22 @@ CUES = (
 TIP_DEPTH = (0.13, 0.03)
 MODEL_PATH = Path(__file__).with_name("face_model.json")
 PAPER_MIN_NCC = 0.83
-#: On the paper's path, the profile's nose tip replaces the template's when they are this close (m).
-PAPER_TIP_AGREE = 0.015
+#: On the paper's path, the profile's nose tip replaces the template's when they are this close (m):
+#: closer than the brow (the nasion lies 2-6 cm above the tip) and the chin (3-9 cm below), so that
+#: the two are on the same nose. It was 15 mm; on the tuning population the one fit where they were
+#: further apart (18 mm) had the template's row 24 mm off the true tip and the profile's 5.7 mm.
+PAPER_TIP_AGREE = 0.04
 PRIOR_HALF_WIDTH_DEG = 60.0
 #: A face found further than this from the camera is a head turned away (degrees).
 MAX_FACE_ANGLE_DEG = 80.0
+#: A candidate whose tip stands no higher than this (m) above the surface 21 mm either side (the
+#: ``ridge`` cue) is never the face, whatever the model scores: nothing stands out there, neither
+#: a nose nor even the convex curve of a skull (about 2 mm on a head). Every right candidate of the
+#: tuning population had a ridge of 2.3 mm or more, and the gate changed no decision there (one
+#: choice among wrong candidates); it keeps the quadratic model from extrapolating: on the report
+#: population the back of a head seen by the time-of-flight camera (ridge -7 mm, template NCC
+#: -0.54, no prominence) scored 1.00.
+MIN_RIDGE = 0.0
 
 
 @dataclass(frozen=True)
@@ -461,6 +476,11 @@ def face_candidates(
     return [axis_cues(p, a, prior, template, template_tip_row(cell)) for a in axes]
 
 
+def has_nose(cands: list[FaceCandidate]) -> NDArray[np.bool_]:
+    """Which candidates may be the face: a tip standing out of the surface beside it (:data:`MIN_RIDGE`)."""
+    return np.array([c.cues["ridge"] > MIN_RIDGE for c in cands], bool)
+
+
 def find_face(
     points: ArrayLike,
     viewpoint: ArrayLike | None,
@@ -475,12 +495,15 @@ def find_face(
     p = np.asarray(points, float)
     cands = face_candidates(p, viewpoint, face_toward=face_toward)
     logits = fm.logit(np.stack([c.vector() for c in cands]))
-    conf = fm.confidence(logits)
+    nosed = has_nose(cands)
+    # a candidate without a nose is never the face (MIN_RIDGE): its confidence is 0
+    logits = np.where(nosed, logits, -np.inf)
+    conf = np.where(nosed, fm.confidence(np.where(nosed, logits, 0.0)), 0.0)
     best = int(np.argmax(logits))
     paper = int(np.argmax([c.paper_ncc for c in cands]))
     method = "evidence"
     chosen = best
-    if cands[paper].paper_ncc >= PAPER_MIN_NCC and conf[paper] >= fm.min_confidence:
+    if nosed[paper] and cands[paper].paper_ncc >= PAPER_MIN_NCC and conf[paper] >= fm.min_confidence:
         chosen, method = paper, "paper"
     c = cands[chosen]
     confidence = float(conf[chosen])
@@ -490,6 +513,11 @@ def find_face(
     elif viewpoint is not None:
         ref = np.asarray(viewpoint, float)
     angle = 0.0 if ref is None else face_angle_deg(c.axis.d, ref, p.mean(axis=0))
+    if not np.any(nosed):
+        raise KnitcapError(
+            "no face toward the camera: the head is turned away (on no symmetry axis does anything stand "
+            "out of the surface beside it like a nose; if the face is visible, give --face-toward X,Y,Z)"
+        )
     if confidence < fm.min_confidence:
         raise KnitcapError(
             f"no face toward the camera: the head is turned away (the best face candidate has confidence "

@@ -23,7 +23,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from knitcap.head.face import CUES, MAX_FACE_ANGLE_DEG, PRIOR_HALF_WIDTH_DEG, FaceModel, quadratic_features
+from knitcap.head.face import (
+    CUES,
+    MAX_FACE_ANGLE_DEG,
+    MIN_RIDGE,
+    PRIOR_HALF_WIDTH_DEG,
+    FaceModel,
+    quadratic_features,
+)
 
 FloatArray = NDArray[np.float64]
 
@@ -88,8 +95,13 @@ def fit_face_model(
     for i, r in enumerate(rows):
         frames.setdefault((r["subject"], r["sensor"], r["placement"]), []).append(i)
     chosen_logit, chosen_right, away, yaw, angle = [], [], [], [], []
+    nosed = np.array([r["ridge"] > MIN_RIDGE for r in rows], bool)
     for idx in frames.values():
-        j = idx[int(np.argmax(logits[idx]))]
+        # the chosen candidate as find_face chooses it: the best-ranked one with a nose
+        ranked = np.where(nosed[idx], logits[idx], -np.inf)
+        if not np.any(nosed[idx]):
+            continue  # refused without a score (no nose): not a point of the confidence's fit
+        j = idx[int(np.argmax(ranked))]
         chosen_logit.append(logits[j])
         chosen_right.append(1.0 if rows[j]["right"] else 0.0)
         away.append(rows[j]["away"])

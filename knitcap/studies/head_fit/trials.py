@@ -118,6 +118,7 @@ def run_population_trial(
         reason="",
         method=face["method"],
         confidence=face["confidence"],
+        face_angle_deg=face["angle_to_camera_deg"],
         rmsd_true_mm=1000 * rmsd,
         ratio=rmsd / subject.best_rmsd,
         nose_error_mm=1000 * float(np.linalg.norm(head.nose_tip - nose_true)),
