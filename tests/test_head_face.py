@@ -196,3 +196,55 @@ def test_a_candidate_with_nothing_standing_out_is_never_the_face(mannequin, monk
     monkeypatch.setattr(face_mod, "face_candidates", lambda *a, **k: _with_ridge(cands, [-0.01] * len(cands)))
     with pytest.raises(KnitcapError, match="stand out of the surface beside it"):
         find_face(pts, vp)
+
+
+def _synthetic_rows(n_heads: int, seed: int) -> list[dict]:
+    """Candidate rows of ``n_heads`` heads (3 face and 1 turned-away frames, 4 candidates each): the
+    right candidate of a face stands out (a nose, a ridge, a relief), every other one does not."""
+    rng = np.random.default_rng(seed)
+    rows = []
+    for h in range(n_heads):
+        for pl in range(4):
+            away = pl == 3
+            right_k = -1 if away else int(rng.integers(4))
+            for k in range(4):
+                face = k == right_k
+                cues = {c: float(rng.normal(0.0, 0.01)) for c in CUES}
+                cues.update(
+                    ridge=(0.012 if face else 0.002) + float(rng.normal(0, 0.001)),
+                    prominence=(0.01 if face else 0.0) + float(rng.normal(0, 0.001)),
+                    relief=(0.8 if face else 0.05) + float(rng.normal(0, 0.05)),
+                    angle=0.01,
+                )
+                rows.append(
+                    {
+                        "subject": f"h{h:02d}",
+                        "sensor": "s",
+                        "placement": pl,
+                        "away": away,
+                        "yaw_deg": 100.0 if away else 5.0,
+                        "right": face,
+                        **cues,
+                    }
+                )
+    return rows
+
+
+def test_cross_validation_decides_held_out_heads_as_find_face_would():
+    """On cues that separate faces from the rest, the held-out heads' faces are all found and
+    every turned-away head is refused; a model that accepts everything accepts every turned-away
+    head that has a candidate with a ridge (the gate still refuses the others), counted by hand."""
+    from knitcap.studies.head_fit.calibrate import cross_validate, decide_frames, fit_face_model
+
+    rows = _synthetic_rows(8, 1)
+    cv = cross_validate(rows)
+    assert cv["faces"] == 24 and cv["away"] == 8
+    assert cv["faces_refused"] == 0 and cv["faces_wrong"] == 0 and cv["away_accepted"] == 0
+    model = dataclasses.replace(fit_face_model(rows), min_confidence=0.0)
+    for r in rows:  # two turned-away heads without any ridge: the gate refuses them
+        if r["away"] and r["subject"] in ("h00", "h01"):
+            r["ridge"] = -0.01
+    got = decide_frames(model, rows)
+    assert got["away_accepted"] == 6 and got["faces_refused"] == 0
+    with pytest.raises(ValueError):
+        cross_validate(rows[:16])  # one head: nothing to hold out

@@ -12,6 +12,9 @@
    they separate, else the one with the fewest errors, a missed refusal counting twice. A head
    turned away whose chosen face lies more than ``MAX_FACE_ANGLE_DEG`` from the camera is refused
    for its angle whatever its confidence, and does not count here.
+4. An out-of-sample estimate (:func:`cross_validate`): the model fitted on some heads and judged on
+   the others' frames, as :func:`knitcap.head.face.find_face` decides (the best-ranked candidate with
+   a nose, refused below the threshold or beyond the angle); stored in the model's ``meta``.
 """
 
 from __future__ import annotations
@@ -126,3 +129,51 @@ def fit_face_model(
         l2=l2,
     )
     return FaceModel(mean, scale, w, b, (float(pw[0]), float(pb)), float(t), info, quadratic, e_mean, e_scale)
+
+
+def decide_frames(model: FaceModel, rows: list[dict[str, Any]]) -> dict[str, int]:
+    """How ``model`` decides the frames of candidate ``rows`` (as :func:`knitcap.head.face.find_face`
+    does): faces refused, faces given a wrong candidate, turned-away heads accepted, and the counts
+    of face and turned-away frames. A face is a frame with |yaw| <= 25 degrees, not turned away."""
+    x = np.array([[r[c] for c in CUES] for r in rows], float)
+    logits = model.logit(x)
+    conf = model.confidence(logits)
+    nosed = np.array([r["ridge"] > MIN_RIDGE for r in rows], bool)
+    frames: dict[tuple, list[int]] = {}
+    for i, r in enumerate(rows):
+        frames.setdefault((r["subject"], r["sensor"], r["placement"]), []).append(i)
+    out = {"faces_refused": 0, "faces_wrong": 0, "away_accepted": 0, "faces": 0, "away": 0}
+    for idx in frames.values():
+        ids = np.array(idx)
+        ok = ids[nosed[ids]]
+        accepted, j = False, -1
+        if len(ok):
+            j = int(ok[int(np.argmax(logits[ok]))])
+            angle = PRIOR_HALF_WIDTH_DEG * math.sqrt(max(rows[j]["angle"], 0.0))
+            accepted = bool(conf[j] >= model.min_confidence) and angle <= MAX_FACE_ANGLE_DEG
+        if rows[ids[0]]["away"]:
+            out["away"] += 1
+            out["away_accepted"] += int(accepted)
+        elif abs(rows[ids[0]]["yaw_deg"]) <= 25.0:
+            out["faces"] += 1
+            out["faces_refused"] += int(not accepted)
+            out["faces_wrong"] += int(accepted and not rows[j]["right"])
+    return out
+
+
+def cross_validate(
+    rows: list[dict[str, Any]], *, folds: int = 2, l2: float = 1.0, quadratic: bool = True
+) -> dict[str, int]:
+    """Fit the model on the heads of all folds but one and decide the frames of the one left out
+    (:func:`decide_frames`), for every fold; heads are dealt to folds in their sorted order
+    (head k to fold k mod ``folds``). Returns the summed counts."""
+    subjects = sorted({r["subject"] for r in rows})
+    if folds < 2 or len(subjects) < folds:
+        raise ValueError(f"cross-validation needs at least {folds} heads and 2 folds")
+    total: dict[str, int] = {}
+    for k in range(folds):
+        test = {s for i, s in enumerate(subjects) if i % folds == k}
+        model = fit_face_model([r for r in rows if r["subject"] not in test], l2=l2, quadratic=quadratic)
+        for key, v in decide_frames(model, [r for r in rows if r["subject"] in test]).items():
+            total[key] = total.get(key, 0) + v
+    return total

@@ -134,7 +134,7 @@ def write_calibration(result: dict[str, Any], out: Path, install: bool = False) 
     """Fit the face model on calibration rows and write it (and, with ``install``, into the package)."""
     from knitcap.fileio import write_bytes_atomic, write_json_atomic
     from knitcap.head.face import MODEL_PATH
-    from knitcap.studies.head_fit.calibrate import fit_face_model
+    from knitcap.studies.head_fit.calibrate import cross_validate, fit_face_model
 
     meta = {
         "population": result["settings"]["population"],
@@ -144,6 +144,8 @@ def write_calibration(result: dict[str, Any], out: Path, install: bool = False) 
         "command": result["command"],
         "wall_s": result["wall_s"],
     }
+    cv = cross_validate(result["rows"]) if len({r["subject"] for r in result["rows"]}) >= 2 else None
+    meta["cross_validated"] = None if cv is None else {"folds": 2, "by": "head", **cv}
     model = fit_face_model(result["rows"], meta=meta)
     path = out / "face_model.json"
     write_json_atomic(model.to_dict(), path)
