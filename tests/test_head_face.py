@@ -190,8 +190,7 @@ def test_a_candidate_with_nothing_standing_out_is_never_the_face(mannequin, monk
     flat = [c.cues["ridge"] if i != top else MIN_RIDGE for i, c in enumerate(cands)]
     monkeypatch.setattr(face_mod, "face_candidates", lambda *a, **k: _with_ridge(cands, flat))
     face = find_face(pts, vp)
-    chosen = [i for i, c in enumerate(face.candidates) if np.allclose(c.axis.d, face.symmetry.v)]
-    assert top not in chosen
+    assert face.chosen >= 0 and face.chosen != top
     assert face.scores[top] == 0.0
     monkeypatch.setattr(face_mod, "face_candidates", lambda *a, **k: _with_ridge(cands, [-0.01] * len(cands)))
     with pytest.raises(KnitcapError, match="stand out of the surface beside it"):
@@ -248,3 +247,34 @@ def test_cross_validation_decides_held_out_heads_as_find_face_would():
     assert got["away_accepted"] == 6 and got["faces_refused"] == 0
     with pytest.raises(ValueError):
         cross_validate(rows[:16])  # one head: nothing to hold out
+
+
+#: A large, wide nose (29 mm, 1.6 times as wide): its ridge 3 cm above the tip stands nearly as
+#: high as the tip, so the profile's most prominent peak is another one.
+BIG_NOSE = MannequinShape(nose_protrusion=0.029, nose_width=1.6, face_depth=0.004, chin=0.015)
+
+
+@pytest.fixture(scope="module")
+def big_nose_mannequin():
+    return mannequin_mesh(table=True, shape=BIG_NOSE, subdivisions=5)
+
+
+@pytest.mark.parametrize(("yaw", "seed"), [(5.0, 1), (-12.0, 2), (18.0, 3)])
+def test_a_large_wide_nose_is_found_at_the_template_s_tip(big_nose_mannequin, yaw, seed):
+    """The template's best row is judged as a second tip hypothesis on every axis: the face is
+    found, its direction within 5 degrees and its nose within 10 mm."""
+    pts, vp, f = _head_points(big_nose_mannequin, yaw, seed)
+    face = find_face(pts, vp)
+    assert face.confidence >= default_face_model().min_confidence
+    assert math.degrees(math.acos(np.clip(face.symmetry.v @ _true_direction(f), -1, 1))) < 5.0
+    tip = big_nose_mannequin_tip(f)
+    assert np.linalg.norm(face.symmetry.nose_tip - tip) < 0.01
+
+
+def big_nose_mannequin_tip(frame):
+    """The mesh's nose tip (the frontmost vertex near the face's mid-plane) in the world frame."""
+    mesh = mannequin_mesh(table=False, shape=BIG_NOSE, subdivisions=5)
+    v = np.asarray(mesh.vertices)
+    mid = v[np.abs(v[:, 0]) < 0.004]
+    tip = mid[np.argmax(mid[:, 1])]
+    return frame.mesh2world[:3, :3] @ tip + frame.mesh2world[:3, 3]

@@ -95,6 +95,9 @@ PAPER_MIN_NCC = 0.83
 #: further apart (18 mm) had the template's row 24 mm off the true tip and the profile's 5.7 mm.
 PAPER_TIP_AGREE = 0.04
 PRIOR_HALF_WIDTH_DEG = 60.0
+#: The template's best row on an axis is judged as a second nose tip where it lies further than
+#: this (m) from the profile's.
+TIP_HYPOTHESIS_APART = 0.009
 #: A face found further than this from the camera is a head turned away (degrees).
 MAX_FACE_ANGLE_DEG = 80.0
 #: A candidate whose tip stands no higher than this (m) above the surface 21 mm either side (the
@@ -126,7 +129,8 @@ class FaceCandidate:
 class FaceResult:
     """The face found: the symmetry result the later steps use, the confidence, how it was chosen
     (``"paper"``: the template's best match, confident; ``"evidence"``: the cue model's best),
-    the angle to the camera (or to ``face_toward``) and every candidate."""
+    the angle to the camera (or to ``face_toward``), every candidate with its confidence
+    (``scores``) and the index of the one chosen."""
 
     symmetry: SymmetryResult
     confidence: float
@@ -134,9 +138,10 @@ class FaceResult:
     angle_deg: float
     candidates: list[FaceCandidate] = field(default_factory=list)
     scores: FloatArray = field(default_factory=lambda: np.zeros(0))
+    chosen: int = -1
 
     def to_dict(self) -> dict[str, Any]:
-        best = int(np.argmax(self.scores)) if len(self.scores) else -1
+        best = self.chosen if self.chosen >= 0 else (int(np.argmax(self.scores)) if len(self.scores) else -1)
         return {
             "method": self.method,
             "confidence": self.confidence,
@@ -192,9 +197,17 @@ def _profile(img: Any, q: int, smooth: FloatArray) -> FloatArray:
 
 
 def axis_cues(
-    points: ArrayLike, cand: AxisCandidate, toward: ArrayLike | None, template: FloatArray, tip_row0: int
+    points: ArrayLike,
+    cand: AxisCandidate,
+    toward: ArrayLike | None,
+    template: FloatArray,
+    tip_row0: int,
+    *,
+    tip_row: int | None = None,
 ) -> FaceCandidate:
-    """The cues of one candidate axis (see the module docstring); lengths in metres."""
+    """The cues of one candidate axis (see the module docstring); lengths in metres. The nose tip
+    is the profile's peak that stands out most (below), or row ``tip_row`` when given (the
+    template's best match: :func:`face_candidates` judges both)."""
     img = cand.image
     cell = img.cell
     smooth = _smoothed(img.depth)
@@ -227,6 +240,8 @@ def axis_cues(
         peaks = rows[finite & (rows >= lo_row)] if np.any(finite & (rows >= lo_row)) else rows[finite]
     if len(peaks) == 0:
         peaks = np.array([min(lo_row, n - 1)])
+    if tip_row is not None:
+        peaks = np.array([int(np.clip(tip_row, 0, n - 1))])
     with np.errstate(all="ignore"):
         higher_side = np.fmax(prof[np.clip(peaks - up, 0, n - 1)], prof[np.clip(peaks + down, 0, n - 1)])
         prom_all = prof[peaks] - higher_side
@@ -473,7 +488,17 @@ def face_candidates(
     axes = symmetry_candidates(p, toward, search_deg=search, cell=cell, n_minima=n_minima)
     template = nose_template(cell)
     prior = toward if (face_toward is not None or viewpoint is not None) else None
-    return [axis_cues(p, a, prior, template, template_tip_row(cell)) for a in axes]
+    row0 = template_tip_row(cell)
+    out = []
+    for a in axes:
+        c = axis_cues(p, a, prior, template, row0)
+        out.append(c)
+        # the template's tip as a second hypothesis where it is not the profile's: a large nose's
+        # ridge stands nearly as high 3 cm above the tip as the tip does, and the profile's most
+        # prominent peak is then another one (a lip, the chin)
+        if c.paper_row >= 0 and abs(c.paper_row - c.tip_row) * cell > TIP_HYPOTHESIS_APART:
+            out.append(axis_cues(p, a, prior, template, row0, tip_row=c.paper_row))
+    return out
 
 
 def has_nose(cands: list[FaceCandidate]) -> NDArray[np.bool_]:
@@ -500,7 +525,8 @@ def find_face(
     logits = np.where(nosed, logits, -np.inf)
     conf = np.where(nosed, fm.confidence(np.where(nosed, logits, 0.0)), 0.0)
     best = int(np.argmax(logits))
-    paper = int(np.argmax([c.paper_ncc for c in cands]))
+    # the paper's axis (best template NCC); of its two tip hypotheses, the better-ranked one
+    paper = int(np.lexsort((np.where(nosed, logits, -1e300), [c.paper_ncc for c in cands]))[-1])
     method = "evidence"
     chosen = best
     if nosed[paper] and cands[paper].paper_ncc >= PAPER_MIN_NCC and conf[paper] >= fm.min_confidence:
@@ -549,4 +575,4 @@ def find_face(
         ncc=float(c.paper_ncc),
         n_candidates=len(cands),
     )
-    return FaceResult(sym, confidence, method, angle, cands, conf)
+    return FaceResult(sym, confidence, method, angle, cands, conf, chosen)
