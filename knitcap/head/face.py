@@ -37,6 +37,11 @@ degrees of the truth) ranks the candidates; a second
 logistic map (Platt scaling) of the chosen one's score, fitted on the same population, is the
 reported ``confidence``: the probability that the face found is the face.
 
+Each axis is judged with two nose-tip hypotheses where they differ by more than
+:data:`TIP_HYPOTHESIS_APART`: the profile's most prominent peak, and the template's best row (a
+large, wide nose's ridge stands nearly as high 3 cm above the tip as the tip does, and the
+profile's most prominent peak is then a lip or the chin); both are candidates of the model.
+
 The nose tip of a candidate is read off the smoothed profile (its depth at the tip row, its height
 at the vertex of a parabola through the rows within 9 mm), not taken as the frontmost point of the
 cloud there: that point is a noise maximum, and it lies above the tip on a noisy sensor.
