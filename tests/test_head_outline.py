@@ -237,3 +237,53 @@ def test_without_a_viewpoint_no_rays_from_the_camera_are_used(tmp_path, capsys):
         == 0
     )
     assert "no viewpoint" not in capsys.readouterr().err
+
+
+def _silhouette(ell_axes: np.ndarray, origin: np.ndarray, inward: float, n: int) -> np.ndarray:
+    """Points where the rays from ``origin`` graze an axis-aligned ellipsoid at the origin (its
+    silhouette, in the upper back quarter), each moved ``inward`` (m) along the surface normal: the
+    rays through them cross the ellipsoid when ``inward`` > 0."""
+    o = origin / ell_axes  # in scaled coordinates the ellipsoid is the unit sphere
+    c = o / (o @ o)
+    r = np.sqrt(1.0 - 1.0 / (o @ o))
+    e1 = np.cross(o, [1.0, 0.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(o / np.linalg.norm(o), e1)
+    t = np.linspace(0.0, 2 * np.pi, 4 * n, endpoint=False)
+    x = (c + r * (np.cos(t)[:, None] * e1 + np.sin(t)[:, None] * e2)) * ell_axes
+    x = x[(x[:, 1] <= 0.0) & (x[:, 2] >= 0.0)][:n]
+    normal = x / ell_axes**2
+    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+    return x - inward * normal
+
+
+def test_the_cap_keeps_notch_floors_from_shrinking_the_fit():
+    """Rays that cross the head by 4 cm (the floor of a notch that lost data bites into the
+    outline) pull b = c down without the cap and not with it (knitcap.head.outline.OUTLINE_CAP);
+    the visible points are the upper front only, so that the outline alone sizes the back."""
+    from knitcap.head.outline import OUTLINE_CAP
+    from knitcap.head.refine import refine_ellipsoid
+
+    rng = np.random.default_rng(4)
+    axes = np.array([0.075, 0.1, 0.1])
+    camera = np.array([0.0, 0.64, 0.64])  # in front of the face (+y), 45 degrees above
+    u = rng.normal(size=(4000, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    pts = (u * axes)[(u[:, 1] > 0.3) & (u[:, 2] > 0.0)]
+    good = _silhouette(axes, camera, 0.0, 90)
+    bad = _silhouette(axes, camera, 0.04, 400)[::10]  # a notch's floor: a few of the rays
+    assert len(good) > 30 and len(bad) > 5
+    outline = Outline(camera, np.vstack([good, bad]))
+    truth = Ellipsoid.from_angles([0.0, 0.0, 0.0], 0.0, 0.0, 0.0, axes)
+    gap = outline.tangency(*_frame(truth))[0]
+    np.testing.assert_allclose(gap[: len(good)], 0.0, atol=1e-9)  # tangent, as built
+    assert np.all(gap[len(good) :] < -0.02)
+    init = Ellipsoid.from_angles([0.0, 0.0, 0.0], 0.0, 0.0, 0.0, [0.075, 0.106, 0.106])
+    nose = np.array([0.0, 0.1, 0.0])
+    b = {}
+    for cap in (None, OUTLINE_CAP):
+        ref = refine_ellipsoid(init, nose, pts, generations=80, seed=3, outline=outline,
+                               outline_weight=0.125, outline_cap=cap)  # fmt: skip
+        b[cap] = ref.ellipsoid.b
+    assert abs(b[OUTLINE_CAP] - 0.1) < 0.004, b
+    assert b[None] < b[OUTLINE_CAP] - 0.004, b

@@ -20,8 +20,9 @@ centre (below it the head goes on into the neck, which the spheroid does not mod
 (the front half is seen, its points place it; there the outline only adds the sensor's rim errors:
 counting the front half too shrank a by a median 2.3 mm on the d435, whose second imager loses one
 side's rim). The refinement (:mod:`knitcap.head.refine`)
-adds ``weight`` times the mean squared gap to the mean squared point distance, so that the term is
-the same whatever the sensor's resolution; :data:`OUTLINE_WEIGHT` was chosen on the tuning population
+adds ``weight`` times the mean squared gap (each gap clipped to +-:data:`OUTLINE_CAP`) to the mean
+squared point distance, so that the term is the same whatever the sensor's resolution;
+:data:`OUTLINE_WEIGHT` was chosen on the tuning population
 (docs/results/head-fit-population.md), never on the reported one.
 
 Clouds that are not an image (an n x 3 PLY, a fused or stitched cloud) are projected into a virtual
@@ -48,6 +49,13 @@ IntArray = NDArray[np.int64]
 #: Chosen on the tuning population against 0.25 (and 0.0625, tried when the whole upper half counted;
 #: docs/head-model.md).
 OUTLINE_WEIGHT = 0.125
+#: Each ray's gap is clipped to +-this (m) before it is squared: a ray that crosses the spheroid
+#: by more than 2 cm is not the head's outline but the floor of a notch that lost data bites into
+#: the head (on the reported population's worst fit, rs06 d435, a quarter of the counted rays
+#: crossed the head's best spheroid by 38-50 mm: ratio 3.59, 1.17 with the cap). Chosen on the
+#: tuning population, where 2 cm changed no median by more than 0.004 (1 cm and 5 mm were worse: a
+#: capped ray no longer holds back a spheroid that overhangs it).
+OUTLINE_CAP = 0.02
 #: A reading this much (m) further than the head's centroid is background seen past the head.
 BEHIND = 0.05
 #: The head's image region is closed by this many pixels before its border is taken: a sensor's

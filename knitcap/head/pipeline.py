@@ -30,7 +30,7 @@ from knitcap.head.fit_defaults import GENERATIONS, MAX_POINTS
 from knitcap.head.heuristics import initial_ellipsoid
 from knitcap.head.model import HeadModel
 from knitcap.head.no_return import no_return_rays
-from knitcap.head.outline import OUTLINE_WEIGHT, outline_rays
+from knitcap.head.outline import OUTLINE_CAP, OUTLINE_WEIGHT, outline_rays
 from knitcap.head.prior import ProportionPrior
 from knitcap.head.refine import refine_ellipsoid
 from knitcap.head.segment import segment_head
@@ -63,6 +63,7 @@ def fit_head(
     no_return: bool = False,
     outline: bool = True,
     outline_weight: float = OUTLINE_WEIGHT,
+    outline_cap: float | None = OUTLINE_CAP,
     on_generation: Callable[[int, float], None] | None = None,
 ) -> HeadModel:
     """Fit the head ellipsoid to one depth cloud (paper §III). ``cloud`` is a :class:`PointCloud`
@@ -78,8 +79,9 @@ def fit_head(
     :data:`knitcap.head.silhouette.RAY_WEIGHT` points (:mod:`knitcap.head.no_return`; off by
     default: measured mixed on the tuning population, docs/results/head-fit-population.md);
     ``outline``: also make the ellipsoid touch the rays that graze the head's outline in the image,
-    weighted by ``outline_weight`` (:mod:`knitcap.head.outline`; on by default: it sizes the unseen
-    back of the head). The silhouette and the outline need the camera's position: without a known
+    weighted by ``outline_weight``, each ray's gap clipped to +-``outline_cap`` m
+    (:mod:`knitcap.head.outline`; on by default: it sizes the unseen back of the head).
+    The silhouette and the outline need the camera's position: without a known
     viewpoint neither is used."""
     t_start = time.perf_counter()
     pc = cloud if isinstance(cloud, PointCloud) else cloud_from_points(cloud)
@@ -133,6 +135,7 @@ def fit_head(
         init.ellipsoid, sym.nose_tip, sub, generations=generations, popsize=popsize, seed=seed,
         on_generation=on_generation, prior=prior, free_space=free,
         free_weight=RAY_WEIGHT if no_return else 1.0, outline=rim, outline_weight=outline_weight,
+        outline_cap=outline_cap,
     )  # fmt: skip
     ell_fit = ref.ellipsoid
     rmsd = float(np.sqrt(np.mean(ell_fit.signed_distance(upper) ** 2)))
@@ -171,6 +174,7 @@ def fit_head(
             "no_return_rays": 0 if free is None else len(nr),
             "outline_rays": 0 if rim is None else len(rim),
             "outline_weight": float(outline_weight) if rim is not None else 0.0,
+            "outline_cap": outline_cap if rim is not None else None,
             "d_vert": init.d_vert,
             "timings_s": timings,
             "viewpoint": (back @ vp).tolist(),

@@ -34,7 +34,7 @@ from knitcap.errors import KnitcapError
 from knitcap.geometry.distance import batch_ellipsoid_signed_distance
 from knitcap.geometry.ellipsoid import Ellipsoid
 from knitcap.head.fit_defaults import GENERATIONS
-from knitcap.head.outline import Outline
+from knitcap.head.outline import OUTLINE_CAP, Outline
 from knitcap.head.prior import ProportionPrior
 from knitcap.head.silhouette import FreeSpace
 
@@ -109,6 +109,7 @@ def refine_ellipsoid(
     free_weight: float = 1.0,
     outline: Outline | None = None,
     outline_weight: float = 0.0,
+    outline_cap: float | None = OUTLINE_CAP,
 ) -> Refinement:
     """Active-CMA-ES (pycma, ``CMA_active``) on (a, gamma', C_v, C_w), minimising the mean squared
     distance of ``points`` (the upper-head points) from the ellipsoid (paper §III-B); with a
@@ -116,7 +117,8 @@ def refine_ellipsoid(
     which the ellipsoid's upper half crosses the free-space rays (each weighted like
     ``free_weight`` points; :data:`knitcap.head.silhouette.RAY_WEIGHT` with the no-return rays); with
     an ``outline``, also on b = c, plus ``outline_weight`` times the mean squared gap between the
-    ellipsoid and the outline's rays (:mod:`knitcap.head.outline`). The
+    ellipsoid and the outline's rays (:mod:`knitcap.head.outline`), each gap clipped to
+    +-``outline_cap`` (m; None: not clipped). The
     variables are scaled by :data:`PARAM_SCALE`; ``sigma0`` is the initial step in those units."""
     import cma
 
@@ -127,6 +129,8 @@ def refine_ellipsoid(
         raise KnitcapError("generations must be >= 0 and the population >= 2")
     if not (math.isfinite(outline_weight) and outline_weight >= 0):
         raise KnitcapError(f"the outline's weight must be finite and >= 0, got {outline_weight}")
+    if outline_cap is not None and not (math.isfinite(outline_cap) and outline_cap > 0):
+        raise KnitcapError(f"the outline's cap must be finite and > 0 (m), got {outline_cap}")
     use_outline = outline is not None and len(outline) > 0 and outline_weight > 0
     free_b = prior is not None or free_space is not None or use_outline
     x0 = np.array([initial.a, 0.0, 0.0, 0.0] + ([initial.b] if free_b else []))
@@ -150,6 +154,8 @@ def refine_ellipsoid(
                 f[ok] += free_weight * np.sum(depth * depth, axis=1) / n_pts
             if use_outline and outline is not None:
                 gap = outline.tangency(*cand)
+                if outline_cap is not None:
+                    gap = np.clip(gap, -outline_cap, outline_cap)
                 f[ok] += outline_weight * np.mean(gap * gap, axis=1)
         return f
 
