@@ -223,6 +223,7 @@ def _synthetic_rows(n_heads: int, seed: int) -> list[dict]:
                         "away": away,
                         "yaw_deg": 100.0 if away else 5.0,
                         "right": face,
+                        "paper_ncc": 0.9 if face else 0.5,
                         **cues,
                     }
                 )

@@ -30,6 +30,7 @@ from knitcap.head.face import (
     CUES,
     MAX_FACE_ANGLE_DEG,
     MIN_RIDGE,
+    PAPER_MIN_NCC,
     PRIOR_HALF_WIDTH_DEG,
     FaceModel,
     quadratic_features,
@@ -132,13 +133,17 @@ def fit_face_model(
 
 
 def decide_frames(model: FaceModel, rows: list[dict[str, Any]]) -> dict[str, int]:
-    """How ``model`` decides the frames of candidate ``rows`` (as :func:`knitcap.head.face.find_face`
-    does): faces refused, faces given a wrong candidate, turned-away heads accepted, and the counts
-    of face and turned-away frames. A face is a frame with |yaw| <= 25 degrees, not turned away."""
+    """How ``model`` decides the frames of candidate ``rows`` as :func:`knitcap.head.face.find_face`
+    decides them: among the candidates with a nose, the paper's (best template NCC, then best
+    ranked) where it is confident and accepted, else the best-ranked; refused below the threshold
+    or beyond the angle. Returns the faces refused, the faces given a wrong candidate, the
+    turned-away heads accepted, and the counts of face and turned-away frames (a face: a frame with
+    |yaw| <= 25 degrees, not turned away)."""
     x = np.array([[r[c] for c in CUES] for r in rows], float)
     logits = model.logit(x)
     conf = model.confidence(logits)
     nosed = np.array([r["ridge"] > MIN_RIDGE for r in rows], bool)
+    paper_ncc = np.array([r["paper_ncc"] for r in rows], float)
     frames: dict[tuple, list[int]] = {}
     for i, r in enumerate(rows):
         frames.setdefault((r["subject"], r["sensor"], r["placement"]), []).append(i)
@@ -149,6 +154,9 @@ def decide_frames(model: FaceModel, rows: list[dict[str, Any]]) -> dict[str, int
         accepted, j = False, -1
         if len(ok):
             j = int(ok[int(np.argmax(logits[ok]))])
+            paper = int(ok[np.lexsort((logits[ok], paper_ncc[ok]))[-1]])
+            if paper_ncc[paper] >= PAPER_MIN_NCC and conf[paper] >= model.min_confidence:
+                j = paper
             angle = PRIOR_HALF_WIDTH_DEG * math.sqrt(max(rows[j]["angle"], 0.0))
             accepted = bool(conf[j] >= model.min_confidence) and angle <= MAX_FACE_ANGLE_DEG
         if rows[ids[0]]["away"]:
