@@ -279,3 +279,25 @@ def big_nose_mannequin_tip(frame):
     mid = v[np.abs(v[:, 0]) < 0.004]
     tip = mid[np.argmax(mid[:, 1])]
     return frame.mesh2world[:3, :3] @ tip + frame.mesh2world[:3, 3]
+
+
+def test_the_decision_rule_by_hand():
+    """choose_candidate, the one rule find_face and the calibration's decide_frames share: the
+    paper's candidate (best template NCC) when it has a nose, an NCC >= 0.83 and enough
+    confidence; else the best-ranked candidate with a nose; none without any nose."""
+    from knitcap.head.face import PAPER_MIN_NCC, choose_candidate
+
+    fm = dataclasses.replace(default_face_model(), platt=(1.0, 0.0), min_confidence=0.5)
+    logits = np.array([3.0, 1.0, 2.0])  # confidences 0.95, 0.73, 0.88
+    ridge = np.array([0.01, 0.01, 0.01])
+    k, method, conf = choose_candidate(logits, ridge, [0.5, PAPER_MIN_NCC + 0.01, 0.7], fm)
+    assert (k, method) == (1, "paper")
+    np.testing.assert_allclose(conf, 1.0 / (1.0 + np.exp(-logits)))
+    k, method, _ = choose_candidate(logits, ridge, [0.5, PAPER_MIN_NCC - 0.01, 0.7], fm)
+    assert (k, method) == (0, "evidence")  # the paper is not confident: the best-ranked
+    k, method, conf = choose_candidate(logits, [-0.01, 0.01, 0.01], [0.5, 0.6, 0.9], fm)
+    assert (k, method) == (2, "paper") and conf[0] == 0.0  # the favourite has no nose
+    k, method, _ = choose_candidate(logits, [0.01, -0.01, 0.01], [0.5, 0.95, 0.6], fm)
+    assert (k, method) == (0, "evidence")  # the paper's candidate has no nose: no paper path
+    k, _, conf = choose_candidate(logits, [-0.01] * 3, [0.9] * 3, fm)
+    assert k == -1 and np.all(conf == 0.0)

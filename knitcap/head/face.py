@@ -506,9 +506,33 @@ def face_candidates(
     return out
 
 
-def has_nose(cands: list[FaceCandidate]) -> NDArray[np.bool_]:
-    """Which candidates may be the face: a tip standing out of the surface beside it (:data:`MIN_RIDGE`)."""
-    return np.array([c.cues["ridge"] > MIN_RIDGE for c in cands], bool)
+def has_nose(ridge: ArrayLike) -> NDArray[np.bool_]:
+    """Which candidates may be the face, by their ``ridge`` cues: a tip standing out of the surface
+    beside it (:data:`MIN_RIDGE`)."""
+    return np.asarray(ridge, float) > MIN_RIDGE
+
+
+def choose_candidate(
+    logits: ArrayLike, ridge: ArrayLike, paper_ncc: ArrayLike, model: FaceModel
+) -> tuple[int, str, FloatArray]:
+    """The decision of :func:`find_face` among one frame's candidates, from their model scores,
+    ridge cues and template NCCs: the index chosen (-1 when no candidate has a nose), how
+    (``"paper"`` or ``"evidence"``) and every candidate's confidence (0 without a nose). The
+    paper's candidate is the best template NCC (of its axis's two tip hypotheses, the better
+    ranked); it is chosen when it has a nose, an NCC of at least :data:`PAPER_MIN_NCC` and the
+    confidence the model asks for; otherwise the best-ranked candidate with a nose. Whether the
+    choice is then accepted (its confidence, its angle) is the caller's."""
+    lg = np.asarray(logits, float)
+    ncc = np.asarray(paper_ncc, float)
+    nosed = has_nose(ridge)
+    conf = np.where(nosed, model.confidence(np.where(nosed, lg, 0.0)), 0.0)
+    if not np.any(nosed):
+        return -1, "evidence", conf
+    best = int(np.argmax(np.where(nosed, lg, -np.inf)))
+    paper = int(np.lexsort((np.where(nosed, lg, -1e300), ncc))[-1])
+    if nosed[paper] and ncc[paper] >= PAPER_MIN_NCC and conf[paper] >= model.min_confidence:
+        return paper, "paper", conf
+    return best, "evidence", conf
 
 
 def find_face(
@@ -524,18 +548,17 @@ def find_face(
     fm = default_face_model() if model is None else model
     p = np.asarray(points, float)
     cands = face_candidates(p, viewpoint, face_toward=face_toward)
-    logits = fm.logit(np.stack([c.vector() for c in cands]))
-    nosed = has_nose(cands)
-    # a candidate without a nose is never the face (MIN_RIDGE): its confidence is 0
-    logits = np.where(nosed, logits, -np.inf)
-    conf = np.where(nosed, fm.confidence(np.where(nosed, logits, 0.0)), 0.0)
-    best = int(np.argmax(logits))
-    # the paper's axis (best template NCC); of its two tip hypotheses, the better-ranked one
-    paper = int(np.lexsort((np.where(nosed, logits, -1e300), [c.paper_ncc for c in cands]))[-1])
-    method = "evidence"
-    chosen = best
-    if nosed[paper] and cands[paper].paper_ncc >= PAPER_MIN_NCC and conf[paper] >= fm.min_confidence:
-        chosen, method = paper, "paper"
+    chosen, method, conf = choose_candidate(
+        fm.logit(np.stack([c.vector() for c in cands])),
+        [c.cues["ridge"] for c in cands],
+        [c.paper_ncc for c in cands],
+        fm,
+    )
+    if chosen < 0:
+        raise KnitcapError(
+            "no face toward the camera: the head is turned away (on no symmetry axis does anything stand "
+            "out of the surface beside it like a nose; if the face is visible, give --face-toward X,Y,Z)"
+        )
     c = cands[chosen]
     confidence = float(conf[chosen])
     ref = None
@@ -544,11 +567,6 @@ def find_face(
     elif viewpoint is not None:
         ref = np.asarray(viewpoint, float)
     angle = 0.0 if ref is None else face_angle_deg(c.axis.d, ref, p.mean(axis=0))
-    if not np.any(nosed):
-        raise KnitcapError(
-            "no face toward the camera: the head is turned away (on no symmetry axis does anything stand "
-            "out of the surface beside it like a nose; if the face is visible, give --face-toward X,Y,Z)"
-        )
     if confidence < fm.min_confidence:
         raise KnitcapError(
             f"no face toward the camera: the head is turned away (the best face candidate has confidence "

@@ -29,10 +29,10 @@ from numpy.typing import NDArray
 from knitcap.head.face import (
     CUES,
     MAX_FACE_ANGLE_DEG,
-    MIN_RIDGE,
-    PAPER_MIN_NCC,
     PRIOR_HALF_WIDTH_DEG,
     FaceModel,
+    choose_candidate,
+    has_nose,
     quadratic_features,
 )
 
@@ -99,7 +99,7 @@ def fit_face_model(
     for i, r in enumerate(rows):
         frames.setdefault((r["subject"], r["sensor"], r["placement"]), []).append(i)
     chosen_logit, chosen_right, away, yaw, angle = [], [], [], [], []
-    nosed = np.array([r["ridge"] > MIN_RIDGE for r in rows], bool)
+    nosed = has_nose([r["ridge"] for r in rows])
     for idx in frames.values():
         # the chosen candidate as find_face chooses it: the best-ranked one with a nose
         ranked = np.where(nosed[idx], logits[idx], -np.inf)
@@ -134,31 +134,25 @@ def fit_face_model(
 
 def decide_frames(model: FaceModel, rows: list[dict[str, Any]]) -> dict[str, int]:
     """How ``model`` decides the frames of candidate ``rows`` as :func:`knitcap.head.face.find_face`
-    decides them: among the candidates with a nose, the paper's (best template NCC, then best
-    ranked) where it is confident and accepted, else the best-ranked; refused below the threshold
-    or beyond the angle. Returns the faces refused, the faces given a wrong candidate, the
+    decides them (:func:`knitcap.head.face.choose_candidate`), refused below the threshold or beyond
+    the angle. Returns the faces refused, the faces given a wrong candidate, the
     turned-away heads accepted, and the counts of face and turned-away frames (a face: a frame with
     |yaw| <= 25 degrees, not turned away)."""
-    x = np.array([[r[c] for c in CUES] for r in rows], float)
-    logits = model.logit(x)
-    conf = model.confidence(logits)
-    nosed = np.array([r["ridge"] > MIN_RIDGE for r in rows], bool)
-    paper_ncc = np.array([r["paper_ncc"] for r in rows], float)
+    logits = model.logit(np.array([[r[c] for c in CUES] for r in rows], float))
     frames: dict[tuple, list[int]] = {}
     for i, r in enumerate(rows):
         frames.setdefault((r["subject"], r["sensor"], r["placement"]), []).append(i)
     out = {"faces_refused": 0, "faces_wrong": 0, "away_accepted": 0, "faces": 0, "away": 0}
     for idx in frames.values():
         ids = np.array(idx)
-        ok = ids[nosed[ids]]
+        k, _, conf = choose_candidate(
+            logits[ids], [rows[i]["ridge"] for i in ids], [rows[i]["paper_ncc"] for i in ids], model
+        )
         accepted, j = False, -1
-        if len(ok):
-            j = int(ok[int(np.argmax(logits[ok]))])
-            paper = int(ok[np.lexsort((logits[ok], paper_ncc[ok]))[-1]])
-            if paper_ncc[paper] >= PAPER_MIN_NCC and conf[paper] >= model.min_confidence:
-                j = paper
+        if k >= 0:
+            j = int(ids[k])
             angle = PRIOR_HALF_WIDTH_DEG * math.sqrt(max(rows[j]["angle"], 0.0))
-            accepted = bool(conf[j] >= model.min_confidence) and angle <= MAX_FACE_ANGLE_DEG
+            accepted = bool(conf[k] >= model.min_confidence) and angle <= MAX_FACE_ANGLE_DEG
         if rows[ids[0]]["away"]:
             out["away"] += 1
             out["away_accepted"] += int(accepted)
