@@ -301,3 +301,24 @@ def test_the_decision_rule_by_hand():
     assert (k, method) == (0, "evidence")  # the paper's candidate has no nose: no paper path
     k, _, conf = choose_candidate(logits, [-0.01] * 3, [0.9] * 3, fm)
     assert k == -1 and np.all(conf == 0.0)
+
+
+@pytest.mark.parametrize("last", [40, 41, 42])
+def test_the_profile_tip_is_never_extrapolated_into_the_shadow_under_the_nose(last):
+    """Seen from above, the profile rises to the nose and ends where the nose's underside hides
+    the rows below (no reading). A parabola through the band's rows then peaks beyond the last
+    row with a reading; the tip's height stays within the rows that have one."""
+    from knitcap.head.face import _profile_tip
+    from knitcap.head.symmetry import AxisCandidate, RangeImage
+
+    cell, n, tip_true = 0.003, 80, 44
+    t = (np.arange(n) - tip_true) * cell
+    prof = 0.02 - 8.0 * t**2  # a peak at row 44...
+    prof[last + 1 :] = np.nan  # ...hidden: the last reading is at row `last`
+    img = RangeImage(np.zeros((n, 3)), np.zeros((n, 3), dtype=np.intp), 0.0, np.zeros(3), cell, -cell, 0.0)
+    cand = AxisCandidate(0.1, 0.0, 3, img)
+    tip = last - 1  # the row the cues chose (on the filled image) can lie just above the edge
+    assert np.sum(np.isfinite(prof[tip - 3 : tip + 4])) >= 5  # enough rows for the parabola
+    got = _profile_tip(img, cand, prof, tip, np.zeros(3))
+    assert got[2] >= img.row_z(last) - 1e-12  # not below the last row with a reading
+    assert got[2] <= img.row_z(tip - 3) + 1e-12

@@ -331,7 +331,10 @@ def _profile_tip(img: Any, cand: AxisCandidate, prof: FloatArray, tip: int, poin
     if ok.sum() >= half + 2:
         a2, a1, _ = np.polyfit(rows[ok] - tip, vals[ok], 2)
         if a2 < 0:
-            out[2] = img.row_z(tip + float(np.clip(-a1 / (2 * a2), -half, half)))
+            # the vertex is interpolated, never extrapolated past the rows with a reading: where
+            # the profile rises to the edge of the shadow under the nose, the tip is that edge
+            lo, hi = max(-half, int(rows[ok][0]) - tip), min(half, int(rows[ok][-1]) - tip)
+            out[2] = img.row_z(tip + float(np.clip(-a1 / (2 * a2), lo, hi)))
     return out
 
 
