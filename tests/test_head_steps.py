@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
@@ -125,6 +127,49 @@ def test_symmetry_measure_brute_force_and_minimum_at_the_axis():
                 diffs.append(min(abs(a - b), 0.01) ** 2)
     assert got[axes == q][0] == pytest.approx(np.mean(diffs) / 0.01**2)
     assert axes[np.argmin(got)] == q
+
+
+@settings(max_examples=10, deadline=None)
+@given(
+    yaw=st.floats(-20.0, 20.0),
+    tx=st.floats(-0.05, 0.05),
+    ty=st.floats(-0.05, 0.05),
+    off=st.sampled_from([-0.003, -0.0015, 0.0, 0.0015, 0.003]),
+)
+def test_the_mirror_axis_lies_on_the_plane_of_symmetry(yaw, tx, ty, off):
+    """A cloud mirror-symmetric about a known vertical plane (a face-like cap with a nose, facing
+    the camera turned by ``yaw``, the plane ``off`` to the side of the centroid by an extra,
+    unmirrored blob at the back; a multiple of the search's half-cell step, so that the plane is
+    one of the axes searched): the axis found (its s_axis, from which every nose tip and symmetry
+    plane is built) lies on that plane within 0.5 mm. Until the half-cell fix every axis lay
+    1.5 mm to the side of the one the symmetry measure had found."""
+    from knitcap.head.symmetry import symmetry_candidates
+
+    rng = np.random.default_rng(7)
+    n = 15000
+    u, w = rng.uniform(-1.0, 1.0, n), rng.uniform(0.0, 1.0, n)
+    x, z = 0.07 * u, 0.1 * w
+    y = 0.09 * np.sqrt(np.clip(1 - u**2 - 1.2 * (w - 0.5) ** 2, 0, None))
+    y += 0.02 * np.exp(-((x / 0.01) ** 2) - ((z - 0.05) / 0.02) ** 2)
+    half = np.stack([x, y, z], axis=1)
+    pts = np.concatenate([half, half * [-1.0, 1.0, 1.0]])  # symmetric about x = 0
+    # a blob far behind the face (out of the range images' depth order, never in front) moves the
+    # centroid off the plane by `off`
+    k = 4000
+    blob = np.stack([np.full(k, 0.0), np.full(k, -0.12), rng.uniform(0.0, 0.1, k)], axis=1)
+    blob[:, 0] = off * (len(pts) + k) / k
+    pts = np.concatenate([pts, blob])
+    c, s = math.cos(math.radians(yaw)), math.sin(math.radians(yaw))
+    rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    world = pts @ rot.T + [tx, ty, 0.0]
+    normal = rot @ np.array([1.0, 0.0, 0.0])
+    plane_point = np.array([tx, ty, 0.0])
+    toward = plane_point + rot @ np.array([0.0, 1.0, 0.05])
+    cands = symmetry_candidates(world, toward, search_deg=10.0)
+    best = min(cands, key=lambda a: a.measure)
+    axis_point = best.image.center + best.s_axis * best.e
+    assert abs((axis_point - plane_point) @ normal) <= 0.0005
+    assert abs(math.degrees(math.atan2(best.d @ normal, best.d @ (rot @ [0.0, 1.0, 0.0])))) <= 3.0
 
 
 def test_masked_ncc_equals_pearson_on_full_windows():

@@ -201,7 +201,7 @@ def plot_symmetry(points: ArrayLike, viewpoint: ArrayLike, path: str | os.PathLi
         aspect="auto",
         origin="lower",
         cmap="magma_r",
-        extent=(img.s0 + (qs[0] / 2) * cell, img.s0 + (qs[-1] / 2) * cell, -40, 40),
+        extent=(img.column_s(qs[0] / 2), img.column_s(qs[-1] / 2), -40, 40),
     )
     ax[2].plot([s_axis], [0], "c+", ms=14, mew=2)
     ax[2].set_xlabel("mirror-axis shift s (m)")

@@ -110,7 +110,8 @@ def symmetry_measure(
     depth: ArrayLike, axes: ArrayLike, *, max_offset: int = 25, clip: float = 0.01, min_overlap: float = 0.2
 ) -> FloatArray:
     """The symmetry measure (0 symmetric .. 1 not) of a range image for mirror axes at the
-    half-column positions ``axes`` (an axis q lies at column q / 2, so odd q fall between columns)."""
+    half-column positions ``axes`` (an axis q lies at column q / 2, so odd q fall between columns;
+    column x is centred at s0 + (x + 1/2) cell)."""
     img = np.asarray(depth, float)
     q = np.asarray(axes, dtype=np.intp)
     ncol = img.shape[1]
@@ -208,8 +209,12 @@ class AxisCandidate:
 
     @property
     def s_axis(self) -> float:
-        """The mirror axis's offset along e = (-sin phi, cos phi, 0) from the centroid, metres."""
-        return self.image.s0 + (self.q / 2.0) * self.image.cell
+        """The mirror axis's offset along e = (-sin phi, cos phi, 0) from the centroid, metres:
+        half-column q mirrors column q // 2 + k onto q - (q // 2 + k), so it lies at column
+        q / 2, whose centre is at s0 + (q / 2 + 1/2) cell (:meth:`RangeImage.column_s`).
+        (Until this version the half cell was missing: every axis, nose tip and symmetry plane
+        lay 1.5 mm to the side of the mirror axis the measure had found.)"""
+        return self.image.column_s(self.q / 2.0)
 
     @property
     def d(self) -> FloatArray:
@@ -245,7 +250,7 @@ def symmetry_candidates(
     half_width = 0.15
     ncol = math.ceil(2 * half_width / cell)
     span = round(max_axis_offset / cell * 2)
-    qs = np.arange(ncol - span, ncol + span + 1)  # half-column ncol is s = 0
+    qs = np.arange(ncol - span, ncol + span + 1)  # half-column ncol - 1 is s = 0
     coarse = max(1, int(coarse_factor))
     n_steps = round(search_deg / step_deg)
     offsets = np.arange(-n_steps, n_steps + 1)
