@@ -201,7 +201,8 @@ def plot_symmetry(points: ArrayLike, viewpoint: ArrayLike, path: str | os.PathLi
         aspect="auto",
         origin="lower",
         cmap="magma_r",
-        extent=(img.column_s(qs[0] / 2), img.column_s(qs[-1] / 2), -40, 40),
+        # imshow's extent is the outer edges of the cells: each axis's cell is a half column wide
+        extent=(img.column_s(qs[0] / 2) - cell / 4, img.column_s(qs[-1] / 2) + cell / 4, -40.5, 40.5),
     )
     ax[2].plot([s_axis], [0], "c+", ms=14, mew=2)
     ax[2].set_xlabel("mirror-axis shift s (m)")
