@@ -39,6 +39,14 @@ from knitcap.head.face import (
 FloatArray = NDArray[np.float64]
 
 
+def frame_rows(rows: list[dict[str, Any]]) -> dict[tuple[Any, Any, Any], list[int]]:
+    """The indices of candidate ``rows`` per frame (subject, sensor, placement), in row order."""
+    frames: dict[tuple[Any, Any, Any], list[int]] = {}
+    for i, r in enumerate(rows):
+        frames.setdefault((r["subject"], r["sensor"], r["placement"]), []).append(i)
+    return frames
+
+
 def fit_logistic(x: FloatArray, y: FloatArray, l2: float = 1.0) -> tuple[FloatArray, float]:
     """Weights and bias of the logistic regression of ``y`` (0/1) on ``x`` (n, k) with an L2
     penalty ``l2`` on the weights (not the bias)."""
@@ -95,13 +103,12 @@ def fit_face_model(
     w, b = fit_logistic(z, y, l2)
     logits = z @ w + b
     # per frame: the chosen (best-ranked) candidate
-    frames: dict[tuple, list[int]] = {}
-    for i, r in enumerate(rows):
-        frames.setdefault((r["subject"], r["sensor"], r["placement"]), []).append(i)
+    frames = frame_rows(rows)
     chosen_logit, chosen_right, away, yaw, angle = [], [], [], [], []
     nosed = has_nose([r["ridge"] for r in rows])
     for idx in frames.values():
-        # the chosen candidate as find_face chooses it: the best-ranked one with a nose
+        # the best-ranked candidate with a nose: find_face's choice except on the paper's path,
+        # which needs the very confidence fitted here (choose_candidate applies it afterwards)
         ranked = np.where(nosed[idx], logits[idx], -np.inf)
         if not np.any(nosed[idx]):
             continue  # refused without a score (no nose): not a point of the confidence's fit
@@ -139,9 +146,7 @@ def decide_frames(model: FaceModel, rows: list[dict[str, Any]]) -> dict[str, int
     turned-away heads accepted, and the counts of face and turned-away frames (a face: a frame with
     |yaw| <= 25 degrees, not turned away)."""
     logits = model.logit(np.array([[r[c] for c in CUES] for r in rows], float))
-    frames: dict[tuple, list[int]] = {}
-    for i, r in enumerate(rows):
-        frames.setdefault((r["subject"], r["sensor"], r["placement"]), []).append(i)
+    frames = frame_rows(rows)
     out = {"faces_refused": 0, "faces_wrong": 0, "away_accepted": 0, "faces": 0, "away": 0}
     for idx in frames.values():
         ids = np.array(idx)

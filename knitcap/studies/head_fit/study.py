@@ -144,8 +144,13 @@ def write_calibration(result: dict[str, Any], out: Path, install: bool = False) 
         "command": result["command"],
         "wall_s": result["wall_s"],
     }
-    cv = cross_validate(result["rows"]) if len({r["subject"] for r in result["rows"]}) >= 2 else None
-    meta["cross_validated"] = None if cv is None else {"folds": 2, "by": "head", **cv}
+    folds = 2
+    cv = (
+        cross_validate(result["rows"], folds=folds)
+        if len({r["subject"] for r in result["rows"]}) >= folds
+        else None
+    )
+    meta["cross_validated"] = None if cv is None else {"folds": folds, "by": "head", **cv}
     model = fit_face_model(result["rows"], meta=meta)
     path = out / "face_model.json"
     write_json_atomic(model.to_dict(), path)
