@@ -42,7 +42,9 @@ def test_render_then_fit_writes_the_head_file(rendered, capsys):
         assert key in data
     assert len(data["rmsd_history"]) == GENERATIONS + 1 == data["fit"]["generations"] + 1
     assert data["fit"]["outline_rays"] > 100  # the default --back outline found the head's outline
-    assert "rays graze the head" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "rays graze the head" in printed
+    assert data["fit"]["footprint_weights"] and "weighed by their footprints" in printed
     assert np.linalg.norm(head.ellipsoid.center - [0.05, 0.0, 0.0]) < 0.02
     assert (
         head.ellipsoid.v[1] > 0.9

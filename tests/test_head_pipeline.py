@@ -108,3 +108,32 @@ def test_without_a_viewpoint_the_search_covers_every_direction(mannequin):
     assert math.degrees(head.ellipsoid.angles[2]) == pytest.approx(-12.0, abs=3.0)
     truth_nose = f.mesh2world[:3, :3] @ np.array([0.0, 0.112, -0.035]) + f.mesh2world[:3, 3]
     assert np.linalg.norm(head.nose_tip - truth_nose) < 0.01
+
+
+def test_the_objective_drops_the_tof_cameras_flying_pixels_and_weighs_the_rest(mannequin):
+    """On a time-of-flight frame the default fit leaves out the flying pixels of the head's rim and
+    weighs its points by their footprints (knitcap.head.footprint); ``footprint=False`` is the
+    paper's plain mean over every upper-head point."""
+    scene = render_scene(mannequin, head_position=(0.03, 0.02, 0.0), yaw_deg=8.0, seed=6, sensor="kinect2")
+    weighed = _fit(scene, seed=3, generations=5)
+    plain = _fit(scene, seed=3, generations=5, footprint=False)
+    fw, fp = weighed.extra["fit"], plain.extra["fit"]
+    assert fw["footprint_weights"] and fw["max_incidence_deg"] == 75.0
+    assert fw["n_flying_pixels"] > 0
+    assert not fp["footprint_weights"] and fp["n_flying_pixels"] == 0
+    assert not np.array_equal(weighed.ellipsoid.center, plain.ellipsoid.center)
+
+
+@pytest.mark.parametrize(
+    "kw",
+    [
+        {"max_incidence_deg": 90.0},
+        {"max_incidence_deg": float("nan")},
+        {"flying_jump": 0.0},
+        {"flying_jump": -1.0},
+    ],
+)
+def test_impossible_footprint_parameters_are_refused(mannequin, kw):
+    scene = render_scene(mannequin, seed=5)
+    with pytest.raises(KnitcapError, match=r"incidence|flying"):
+        _fit(scene, generations=1, **kw)

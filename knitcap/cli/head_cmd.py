@@ -190,7 +190,8 @@ def fit_head_cmd(
         "outline",
         "--back",
         help="The unseen back of the head: outline (the head's outline in the image and the free "
-        "space past the head; default) | silhouette (the free space only) | prior (head proportions) "
+        "space past the head, the points weighed by their footprints; default) | silhouette (the "
+        "free space only) | prior (head proportions) "
         "| both | no-return (the silhouette and the pixels without a reading) | paper (b = c = 3/4 "
         "d_vert, not optimised).",
     ),
@@ -307,6 +308,11 @@ def fit_head_cmd(
     )
     if fit.get("outline_rays"):
         print(f"  outline     {fit['outline_rays']} rays graze the head (--back outline)")
+    if fit.get("footprint_weights"):
+        print(
+            f"  points      {fit['n_objective_points']} weighed by their footprints, "
+            f"{fit['n_flying_pixels']} flying pixels left out"
+        )
     if history_target is not None:
         rows = ["generation,rmsd_m"] + [f"{i},{v:.9g}" for i, v in enumerate(head.extra["rmsd_history"])]
         history_target.write_text("\n".join(rows) + "\n")

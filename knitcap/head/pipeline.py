@@ -27,6 +27,7 @@ from knitcap.geometry.ellipsoid import Ellipsoid
 from knitcap.head.cloud_io import PointCloud, cloud_from_points
 from knitcap.head.face import find_face
 from knitcap.head.fit_defaults import GENERATIONS, MAX_POINTS
+from knitcap.head.footprint import FLYING_JUMP, MAX_INCIDENCE_DEG, flying_pixel_mask, footprint_weights
 from knitcap.head.heuristics import initial_ellipsoid
 from knitcap.head.model import HeadModel
 from knitcap.head.no_return import no_return_rays
@@ -65,6 +66,9 @@ def fit_head(
     outline_weight: float = OUTLINE_WEIGHT,
     outline_cap: float | None = OUTLINE_CAP,
     on_generation: Callable[[int, float], None] | None = None,
+    footprint: bool = True,
+    max_incidence_deg: float = MAX_INCIDENCE_DEG,
+    flying_jump: float | None = FLYING_JUMP,
 ) -> HeadModel:
     """Fit the head ellipsoid to one depth cloud (paper §III). ``cloud`` is a :class:`PointCloud`
     or an (n x 3 / H x W x 3) array in metres with +z up; ``viewpoint`` overrides the cloud's
@@ -81,9 +85,17 @@ def fit_head(
     ``outline``: also make the ellipsoid touch the rays that graze the head's outline in the image,
     weighted by ``outline_weight``, each ray's gap clipped to +-``outline_cap`` m
     (:mod:`knitcap.head.outline`; on by default: it sizes the unseen back of the head).
+    ``footprint``: weigh each objective point by the surface its pixel covers (incidence bounded
+    by ``max_incidence_deg``) and leave out the flying pixels of an organised cloud (a range more
+    than ``flying_jump`` m from both ends of its 3 x 3 window's; None: kept)
+    (:mod:`knitcap.head.footprint`; on by default, needs the camera's position).
     The silhouette and the outline need the camera's position: without a known
     viewpoint neither is used."""
     t_start = time.perf_counter()
+    if not (math.isfinite(max_incidence_deg) and 0.0 < max_incidence_deg < 90.0):
+        raise KnitcapError(f"the largest incidence must be in (0, 90) degrees, got {max_incidence_deg}")
+    if flying_jump is not None and not (math.isfinite(flying_jump) and flying_jump > 0):
+        raise KnitcapError(f"the flying-pixel jump must be finite and > 0 (m), got {flying_jump}")
     pc = cloud if isinstance(cloud, PointCloud) else cloud_from_points(cloud)
     vp = pc.viewpoint if viewpoint is None else np.asarray(viewpoint, float)
     pts = pc.points
@@ -109,11 +121,22 @@ def fit_head(
 
     t = time.perf_counter()
     init = initial_ellipsoid(head, sym.nose_tip, rot0)
-    upper = head[upper_head_mask(head, init.ellipsoid)]
+    upper_mask = upper_head_mask(head, init.ellipsoid)
+    upper = head[upper_mask]
     if len(upper) < 50:
         raise KnitcapError(f"too few upper-head points ({len(upper)}) above the initial ellipsoid's centre")
     rng = np.random.default_rng(seed)
-    sub = upper[_subsample(len(upper), max_points, rng)]
+    # the objective's points: with the camera's position and the footprint weights, neither the
+    # flying pixels nor the points' own sampling density decide the fit (knitcap.head.footprint)
+    weigh = footprint and known
+    pool = upper
+    if weigh and flying_jump is not None and pc.pixels is not None and pc.image_shape is not None:
+        head_upper = seg.head_index[upper_mask]
+        flying = flying_pixel_mask(pts, pc.pixels, pc.image_shape, vp, jump=flying_jump, subset=head_upper)
+        if np.count_nonzero(~flying) >= 50:
+            pool = pts[head_upper[~flying]]
+    sub = pool[_subsample(len(pool), max_points, rng)]
+    sub_w = footprint_weights(sub, head, vp, init.ellipsoid, max_incidence_deg) if weigh else None
     timings["initialise"] = time.perf_counter() - t
 
     t = time.perf_counter()
@@ -135,7 +158,7 @@ def fit_head(
         init.ellipsoid, sym.nose_tip, sub, generations=generations, popsize=popsize, seed=seed,
         on_generation=on_generation, prior=prior, free_space=free,
         free_weight=RAY_WEIGHT if no_return else 1.0, outline=rim, outline_weight=outline_weight,
-        outline_cap=outline_cap,
+        outline_cap=outline_cap, weights=sub_w,
     )  # fmt: skip
     ell_fit = ref.ellipsoid
     rmsd = float(np.sqrt(np.mean(ell_fit.signed_distance(upper) ** 2)))
@@ -161,6 +184,9 @@ def fit_head(
             "n_head_points": len(head),
             "n_upper_head_points": len(upper),
             "n_objective_points": len(sub),
+            "n_flying_pixels": len(upper) - len(pool),
+            "footprint_weights": sub_w is not None,
+            "max_incidence_deg": float(max_incidence_deg) if sub_w is not None else None,
             "generations": int(generations),
             "popsize": int(popsize),
             "seed": int(seed),

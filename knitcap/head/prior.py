@@ -75,6 +75,9 @@ def back_options(mode: str, outline_weight: float | None = None) -> dict[str, An
         "silhouette": mode in ("outline", "silhouette", "no-return", "both"),
         "prior": DEFAULT_PRIOR if mode in ("prior", "both") else None,
         "outline": mode == "outline",
+        # the footprint weights were chosen with the outline (knitcap.head.footprint); the other
+        # modes keep the paper's plain mean, as they were measured
+        "footprint": mode == "outline",
     }
     if mode == "no-return":  # the silhouette with the pixels without a reading (knitcap.head.no_return)
         out["no_return"] = True

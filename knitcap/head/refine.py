@@ -85,13 +85,20 @@ def candidate_ellipsoids(
 
 
 def mean_squared_distance(
-    points: ArrayLike, centers: FloatArray, rots: FloatArray, axes: FloatArray
+    points: ArrayLike,
+    centers: FloatArray,
+    rots: FloatArray,
+    axes: FloatArray,
+    weights: FloatArray | None = None,
 ) -> FloatArray:
-    """Mean squared distance of ``points`` (n, 3) from each candidate ellipsoid: (k,)."""
+    """Mean squared distance of ``points`` (n, 3) from each candidate ellipsoid: (k,); with
+    ``weights`` (n,), the weighted mean."""
     p = np.asarray(points, float)
     local = np.einsum("knj,kji->kni", p[None] - centers[:, None, :], rots)
     d = batch_ellipsoid_signed_distance(local, axes)
-    return np.mean(d * d, axis=1)
+    if weights is None:
+        return np.mean(d * d, axis=1)
+    return (d * d) @ weights / np.sum(weights)
 
 
 def refine_ellipsoid(
@@ -110,12 +117,14 @@ def refine_ellipsoid(
     outline: Outline | None = None,
     outline_weight: float = 0.0,
     outline_cap: float | None = OUTLINE_CAP,
+    weights: ArrayLike | None = None,
 ) -> Refinement:
     """Active-CMA-ES (pycma, ``CMA_active``) on (a, gamma', C_v, C_w), minimising the mean squared
     distance of ``points`` (the upper-head points) from the ellipsoid (paper §III-B); with a
     ``prior`` or ``free_space``, also on b = c, plus the prior's penalty and the squared depths to
     which the ellipsoid's upper half crosses the free-space rays (each weighted like
     ``free_weight`` points; :data:`knitcap.head.silhouette.RAY_WEIGHT` with the no-return rays); with
+    ``weights`` (one per point, >= 0), the weighted mean of the squared distances; with
     an ``outline``, also on b = c, plus ``outline_weight`` times the mean squared gap between the
     ellipsoid and the outline's rays (:mod:`knitcap.head.outline`), each gap clipped to
     +-``outline_cap`` (m; None: not clipped). The
@@ -135,6 +144,9 @@ def refine_ellipsoid(
     free_b = prior is not None or free_space is not None or use_outline
     x0 = np.array([initial.a, 0.0, 0.0, 0.0] + ([initial.b] if free_b else []))
     n_pts = len(p)
+    w = None if weights is None else np.asarray(weights, float)
+    if w is not None and (w.shape != (n_pts,) or not np.all(np.isfinite(w)) or np.any(w < 0) or w.sum() <= 0):
+        raise KnitcapError(f"the points' weights must be {n_pts} finite numbers >= 0, not all 0")
     scale = PARAM_SCALE[: len(x0)]
     dim = len(x0)
 
@@ -146,7 +158,7 @@ def refine_ellipsoid(
             ok &= (params[:, 4] > 0.02) & (params[:, 4] < 0.5)
         if np.any(ok):
             cand = candidate_ellipsoids(initial, nose_tip, params[ok])
-            f[ok] = mean_squared_distance(p, *cand)
+            f[ok] = mean_squared_distance(p, *cand, weights=w)
             if prior is not None:
                 f[ok] += prior.penalty(params[ok, 0], params[ok, 4])
             if free_space is not None and len(free_space):

@@ -1,0 +1,128 @@
+"""How much each upper-head point counts in the refinement: the surface it stands for (issue 14, item 3).
+
+A depth camera samples a surface by its pixels, not by its area. A pixel at range r whose ray meets
+the surface at incidence theta (the angle between the ray and the surface's normal) covers an area
+of r^2 / (f^2 cos theta) (f the focal length in pixels): a point on the head's rim, seen at 75
+degrees, stands for four times the surface of a point on the forehead seen head-on. The paper's
+objective, the plain mean of the points' squared distances, therefore fits the part of the head
+the camera faces and undercounts the sides and the top, which are what the truth (the whole upper
+head, area-weighted) and the unseen back depend on. :func:`footprint_weights` gives each point the
+weight r^2 / max(cos theta, cos theta_max), normalised to a mean of 1, so that the weighted mean
+squared distance estimates the area-weighted one over the surface the camera saw (the pixel's
+solid angle is taken as constant: it varies by cos^3 of the angle off the optical axis, about 2 %
+across a head near the image's centre);
+theta_max (:data:`MAX_INCIDENCE_DEG`) bounds the weight at 1 / cos 80 deg = 5.8, where a noisy
+normal would otherwise give a point any weight. The normal is the points' own (the smallest
+principal axis of its 16 nearest head points); where the initial ellipsoid's normal faces the
+camera more, that one is taken, so that a point off the surface (whose neighbours make a streak
+along the ray) does not pass for a grazing one.
+
+A time-of-flight camera mixes the depths of a pixel that straddles a depth edge (a *flying pixel*:
+Lindner et al., ISVC 2010; libfreenect2 removes them with its edge-aware filter): the point lies
+somewhere on the ray between the head's rim and the background. Weighted by its footprint it would
+count as a grazing point of the head. :func:`flying_pixel_mask` finds them in an organised cloud as
+the points whose range lies more than :data:`FLYING_JUMP` from both the nearest and the farthest
+range of their 3 x 3 neighbourhood: a real rim pixel is at one end of its window, a mixed one in
+the middle.
+
+Both were chosen on the tuning population (docs/results/head-fit-population.md, "The points'
+footprints"): median ratio kinect1 / kinect2 / d435 1.152 / 1.118 / 1.168 unweighted, 1.116 /
+1.141 / 1.152 with the weights alone (bounded at 80 degrees), 1.127 / 1.118 / 1.141 with the
+weights bounded at 75 degrees and the flying pixels left out (kept); the worst fit of every sensor
+improved (1.66 / 1.98 / 2.15 -> 1.60 / 1.69 / 2.02).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from knitcap.geometry.ellipsoid import Ellipsoid
+
+FloatArray = NDArray[np.float64]
+
+#: The incidence (degrees) beyond which a point's weight stops growing: 1 / cos 75 deg = 3.86.
+MAX_INCIDENCE_DEG = 75.0
+#: A point whose range lies this far (m) from both ends of its 3 x 3 window's ranges is a flying pixel.
+FLYING_JUMP = 0.015
+#: Neighbours of a point whose principal axes give its normal.
+NORMAL_NEIGHBOURS = 16
+
+
+def point_normals(points: ArrayLike, surface: ArrayLike, k: int = NORMAL_NEIGHBOURS) -> FloatArray:
+    """Unit normals (n, 3, sign arbitrary) of ``points``: the smallest principal axis of each
+    point's ``k`` nearest points of ``surface`` (m, 3)."""
+    from scipy.spatial import cKDTree
+
+    p = np.asarray(points, float)
+    s = np.asarray(surface, float)
+    k = min(k, len(s))
+    _, nb = cKDTree(s).query(p, k=k)
+    q = s[nb] - s[nb].mean(axis=1, keepdims=True)
+    _, vec = np.linalg.eigh(np.einsum("nki,nkj->nij", q, q))
+    return vec[:, :, 0]
+
+
+def footprint_weights(
+    points: ArrayLike,
+    surface: ArrayLike,
+    viewpoint: ArrayLike,
+    ellipsoid: Ellipsoid,
+    max_incidence_deg: float = MAX_INCIDENCE_DEG,
+) -> FloatArray:
+    """The weight of each of ``points`` (n, 3): its pixel's footprint r^2 / max(cos theta,
+    cos ``max_incidence_deg``), cos theta the larger of the cosines of the incidence on the points'
+    own normal (from ``surface``, :func:`point_normals`) and on ``ellipsoid``'s; mean 1."""
+    p = np.asarray(points, float)
+    ray = p - np.asarray(viewpoint, float)
+    r = np.linalg.norm(ray, axis=1)
+    ray = ray / np.maximum(r, 1e-12)[:, None]
+    cos_own = np.abs(np.einsum("ij,ij->i", point_normals(p, surface), ray))
+    local = (p - ellipsoid.center) @ ellipsoid.head2world
+    n_ell = (local / ellipsoid.semi_axes**2) @ ellipsoid.head2world.T
+    n_ell = n_ell / np.maximum(np.linalg.norm(n_ell, axis=1, keepdims=True), 1e-12)
+    cos_ell = np.abs(np.einsum("ij,ij->i", n_ell, ray))
+    cos = np.maximum(np.maximum(cos_own, cos_ell), math.cos(math.radians(max_incidence_deg)))
+    w = r * r / cos
+    return w / w.mean()
+
+
+def flying_pixel_mask(
+    points: ArrayLike,
+    pixels: ArrayLike,
+    shape: tuple[int, int],
+    viewpoint: ArrayLike,
+    jump: float = FLYING_JUMP,
+    subset: ArrayLike | None = None,
+) -> NDArray[np.bool_]:
+    """True for each of ``points`` (n, 3; at flat ``pixels`` of an image of ``shape``) whose range
+    from ``viewpoint`` lies more than ``jump`` (m) from both the smallest and the largest range
+    in its 3 x 3 neighbourhood (pixels without a reading left out). With ``subset`` (indices into
+    ``points``), only those points are judged (the work is done in their bounding box): a mask of
+    ``len(subset)``."""
+    from scipy import ndimage
+
+    p = np.asarray(points, float)
+    pix = np.asarray(pixels, np.int64)
+    query = np.arange(len(p)) if subset is None else np.asarray(subset, np.int64)
+    if len(query) == 0:
+        return np.zeros(0, bool)
+    row, col = np.divmod(pix, shape[1])
+    r0, r1 = max(int(row[query].min()) - 1, 0), min(int(row[query].max()) + 2, shape[0])
+    c0, c1 = max(int(col[query].min()) - 1, 0), min(int(col[query].max()) + 2, shape[1])
+    box = (row >= r0) & (row < r1) & (col >= c0) & (col < c1)
+    crop = (r1 - r0, c1 - c0)
+    flat = (row[box] - r0) * crop[1] + (col[box] - c0)
+    rng_ = np.linalg.norm(p[box] - np.asarray(viewpoint, float), axis=1)
+    near = np.full(crop, np.inf)
+    near.flat[flat] = rng_
+    far = np.full(crop, -np.inf)
+    far.flat[flat] = rng_
+    fp = np.ones((3, 3), bool)
+    lo = ndimage.minimum_filter(near, footprint=fp, mode="constant", cval=np.inf)
+    hi = ndimage.maximum_filter(far, footprint=fp, mode="constant", cval=-np.inf)
+    qflat = (row[query] - r0) * crop[1] + (col[query] - c0)
+    q_rng = near.flat[qflat]
+    return ((q_rng - lo.flat[qflat]) > jump) & ((hi.flat[qflat] - q_rng) > jump)

@@ -1,0 +1,186 @@
+"""The objective's point weights and flying pixels (knitcap.head.footprint), against independent
+computations: the area of a sphere's zones (closed form), the sphere's radial normals, a brute-force
+3 x 3 window, and the time-of-flight model's own mixing (knitcap.head.sensors.flying_pixels)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from knitcap.errors import KnitcapError
+from knitcap.geometry.ellipsoid import Ellipsoid
+from knitcap.head.camera import DepthIntrinsics, pixel_rays
+from knitcap.head.footprint import flying_pixel_mask, footprint_weights, point_normals
+from knitcap.head.refine import mean_squared_distance, refine_ellipsoid
+
+
+def _sphere_seen(radius: float, distance: float, off: tuple[float, float], fine: bool = False):
+    """The pixels' hits on a sphere of ``radius`` at ``distance`` along the optical axis (shifted by
+    ``off`` across it), seen by a pinhole camera at the origin (640 x 480, f = 525 px; ``fine``:
+    640 x 640, f = 1,200 px): points, the sphere's centre."""
+    intr = (
+        DepthIntrinsics(width=640, height=640, fx=1200.0, fy=1200.0, cx=319.5, cy=319.5)
+        if fine
+        else DepthIntrinsics()
+    )
+    d = pixel_rays(intr)
+    d = d / np.linalg.norm(d, axis=1, keepdims=True)
+    c = np.array([off[0], off[1], distance])
+    b = d @ c
+    disc = b * b - (c @ c - radius * radius)
+    hit = disc > 0
+    t = b[hit] - np.sqrt(disc[hit])
+    return d[hit] * t[:, None], c
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    radius=st.floats(0.06, 0.12),
+    distance=st.floats(0.7, 1.2),
+    ox=st.floats(-0.05, 0.05),
+    oy=st.floats(-0.05, 0.05),
+    split=st.floats(0.3, 0.7),
+)
+def test_weights_give_each_zone_of_a_sphere_its_area(radius, distance, ox, oy, split):
+    """The weights of two zones of a sphere (by the angle psi between a point's radius and the
+    direction to the camera) are in the ratio of the zones' areas, 2 pi r^2 (cos psi1 - cos psi2),
+    where the counts of points are not (the camera samples the zone facing it more densely). A
+    fine camera (f = 1,200 px), so that the zones' pixel sums are close to their integrals; the
+    weights of every 5th pixel."""
+    every, c = _sphere_seen(radius, distance, (ox, oy), fine=True)
+    pts = every[::5]
+    sphere = Ellipsoid.from_rotation(c, np.eye(3), [radius, radius, radius])
+    w = footprint_weights(pts, every, np.zeros(3), sphere, max_incidence_deg=89.0)
+    to_cam = -c / np.linalg.norm(c)
+    psi = np.arccos(np.clip((pts - c) @ to_cam / radius, -1.0, 1.0))
+    # both zones well inside the rim (incidence < 60 deg), so that no weight is bounded
+    inc = np.arccos(
+        np.clip(
+            np.abs(np.einsum("ij,ij->i", (pts - c) / radius, pts / np.linalg.norm(pts, axis=1)[:, None])),
+            0,
+            1,
+        )
+    )
+    top = float(np.min(psi[inc > math.radians(60.0)]))
+    mid = split * top
+    z1, z2 = psi < mid, (psi >= mid) & (psi < top)
+    area_ratio = (1.0 - math.cos(mid)) / (math.cos(mid) - math.cos(top))
+    assert w[z1].sum() / w[z2].sum() == pytest.approx(area_ratio, rel=0.03)
+    # the plain count is off by far more than the tolerance: the weights are what makes it right
+    assert abs(z1.sum() / z2.sum() / area_ratio - 1.0) > 0.2
+
+
+@settings(max_examples=25, deadline=None)
+@given(radius=st.floats(0.06, 0.12), distance=st.floats(0.7, 1.2))
+def test_point_normals_of_a_sphere_are_radial(radius, distance):
+    """The normals from the 16 nearest points are the sphere's radii."""
+    pts, c = _sphere_seen(radius, distance, (0.0, 0.0))
+    sample = pts[:: max(len(pts) // 300, 1)]
+    n = point_normals(sample, pts)
+    radial = (sample - c) / radius
+    dot = np.abs(np.einsum("ij,ij->i", n, radial))
+    view = sample / np.linalg.norm(sample, axis=1, keepdims=True)
+    inside = np.abs(np.einsum("ij,ij->i", radial, view)) > math.cos(math.radians(75.0))
+    # within 2.6 degrees of the radius where the point has neighbours on every side; at the rim
+    # (incidence beyond 75 degrees) they lie on one side only, and within 8 degrees
+    assert np.all(dot[inside] > 0.999)
+    assert np.all(dot > 0.99)
+
+
+def test_weights_are_bounded_at_the_largest_incidence():
+    """Past the largest incidence the weight stops growing: r^2 / cos(max) at most, mean 1."""
+    pts, c = _sphere_seen(0.1, 1.0, (0.0, 0.0))
+    sphere = Ellipsoid.from_rotation(c, np.eye(3), [0.1, 0.1, 0.1])
+    r2 = np.sum(pts * pts, axis=1)
+    for deg in (60.0, 75.0):
+        w = footprint_weights(pts, pts, np.zeros(3), sphere, max_incidence_deg=deg)
+        raw = w / (r2 / r2.mean())  # the 1 / cos part, up to the mean's constant
+        assert np.mean(w) == pytest.approx(1.0)
+        assert raw.max() / raw.min() <= 1.0 / math.cos(math.radians(deg)) * 1.001
+
+
+def _brute_force_flying(rng_img: np.ndarray, jump: float) -> np.ndarray:
+    h, w = rng_img.shape
+    out = np.zeros((h, w), bool)
+    for i in range(h):
+        for j in range(w):
+            z = rng_img[i, j]
+            if not np.isfinite(z):
+                continue
+            win = rng_img[max(i - 1, 0) : i + 2, max(j - 1, 0) : j + 2]
+            win = win[np.isfinite(win)]
+            out[i, j] = (z - win.min() > jump) and (win.max() - z > jump)
+    return out
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 10**6), jump=st.floats(0.005, 0.05), holes=st.floats(0.0, 0.4))
+def test_flying_pixel_mask_against_a_brute_force_window(seed, jump, holes):
+    g = np.random.default_rng(seed)
+    shape = (int(g.integers(3, 12)), int(g.integers(3, 12)))
+    ranges = g.uniform(0.8, 1.0, shape)
+    ranges[g.uniform(size=shape) < holes] = np.nan
+    pix = np.flatnonzero(np.isfinite(ranges))
+    dirs = g.normal(size=(len(pix), 3))
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    vp = np.array([0.2, -0.1, 0.3])
+    pts = vp + dirs * ranges.flat[pix][:, None]
+    got = flying_pixel_mask(pts, pix, shape, vp, jump=jump)
+    want = _brute_force_flying(ranges, jump).flat[pix]
+    assert np.array_equal(got, want)
+    subset = np.flatnonzero(g.uniform(size=len(pix)) < 0.3)  # judged within their bounding box
+    assert np.array_equal(flying_pixel_mask(pts, pix, shape, vp, jump=jump, subset=subset), want[subset])
+
+
+def test_the_tof_models_mixed_pixels_are_found_and_nothing_else():
+    """A disc 1 m away before a wall at 2 m, mixed by the time-of-flight model: every pixel the
+    model left alone is kept, and most mixed pixels that lie well between the two surfaces are found
+    (87.5 % on this seed: the rest have a mixed neighbour still farther or nearer, which the window
+    takes for the surface)."""
+    from knitcap.head.sensors import flying_pixels
+
+    v, u = np.mgrid[0:120, 0:160]
+    disc = (u - 80.0) ** 2 + (v - 60.0) ** 2 < 40.0**2
+    z = np.where(disc, 1.0, 2.0)
+    mixed = flying_pixels(z, np.random.default_rng(3))
+    changed = np.abs(mixed - z) > 1e-12
+    assert changed.sum() > 200
+    intr = DepthIntrinsics(width=160, height=120, cx=79.5, cy=59.5)
+    rays = pixel_rays(intr)
+    pts = rays * mixed.reshape(-1, 1)
+    rng_img = np.linalg.norm(pts, axis=1).reshape(z.shape)
+    got = flying_pixel_mask(pts, np.arange(z.size), z.shape, np.zeros(3)).reshape(z.shape)
+    assert not np.any(got & ~changed)
+    between = changed & (np.abs(mixed - 1.0) > 0.1) & (np.abs(mixed - 2.0) > 0.1)
+    assert np.isfinite(rng_img).all()
+    assert got[between].mean() > 0.8
+
+
+def test_weighted_mean_is_the_mean_over_repeated_points():
+    """Integer weights give the plain mean over the points repeated that many times."""
+    g = np.random.default_rng(0)
+    p = g.normal(scale=0.1, size=(40, 3))
+    reps = g.integers(0, 4, 40)
+    reps[0] = 1
+    ell = Ellipsoid.from_angles([0.01, -0.02, 0.03], 0.2, 0.1, -0.3, [0.07, 0.1, 0.09])
+    frame = (ell.center[None], ell.head2world[None], ell.semi_axes[None])
+    weighted = mean_squared_distance(p, *frame, weights=reps.astype(float))
+    plain = mean_squared_distance(np.repeat(p, reps, axis=0), *frame)
+    assert weighted == pytest.approx(plain, rel=1e-12)
+
+
+@pytest.mark.parametrize(
+    "weights",
+    [np.ones(5), np.full(50, np.nan), -np.ones(50), np.zeros(50)],
+    ids=["short", "nan", "negative", "zero"],
+)
+def test_bad_weights_are_refused(weights):
+    g = np.random.default_rng(1)
+    ell = Ellipsoid.from_angles([0.0, 0.0, 0.0], 0.0, 0.0, 0.0, [0.07, 0.1, 0.1])
+    pts = g.normal(scale=0.1, size=(50, 3))
+    with pytest.raises(KnitcapError, match="weights"):
+        refine_ellipsoid(ell, [0.0, 0.1, 0.0], pts, generations=1, weights=weights)
