@@ -21,11 +21,10 @@ from knitcap.head.refine import mean_squared_distance, refine_ellipsoid
 def _sphere_seen(radius: float, distance: float, off: tuple[float, float], fine: bool = False):
     """The pixels' hits on a sphere of ``radius`` at ``distance`` along the optical axis (shifted by
     ``off`` across it), seen by a pinhole camera at the origin (640 x 480, f = 525 px; ``fine``:
-    640 x 640, f = 1,200 px): points, the sphere's centre."""
+    640 x 640, f such that the sphere is 170 px in radius): points, the sphere's centre."""
+    f = 170.0 * distance / radius
     intr = (
-        DepthIntrinsics(width=640, height=640, fx=1200.0, fy=1200.0, cx=319.5, cy=319.5)
-        if fine
-        else DepthIntrinsics()
+        DepthIntrinsics(width=640, height=640, fx=f, fy=f, cx=319.5, cy=319.5) if fine else DepthIntrinsics()
     )
     d = pixel_rays(intr)
     d = d / np.linalg.norm(d, axis=1, keepdims=True)
@@ -49,10 +48,12 @@ def test_weights_give_each_zone_of_a_sphere_its_area(radius, distance, ox, oy, s
     """The weights of two zones of a sphere (by the angle psi between a point's radius and the
     direction to the camera) are in the ratio of the zones' areas, 2 pi r^2 (cos psi1 - cos psi2),
     where the counts of points are not (the camera samples the zone facing it more densely). A
-    fine camera (f = 1,200 px), so that the zones' pixel sums are close to their integrals; the
-    weights of every 5th pixel."""
+    fine camera (the sphere 170 px in radius whatever its size and distance), so that the zones'
+    pixel sums are close to their integrals; the weights of every 3rd pixel. (A hypothesis run of
+    an earlier version, without the solid angle's cos^3 and at f = 1,200 px, found a small sphere
+    off the axis whose ratio was 3.4 % off.)"""
     every, c = _sphere_seen(radius, distance, (ox, oy), fine=True)
-    pts = every[::5]
+    pts = every[::3]
     sphere = Ellipsoid.from_rotation(c, np.eye(3), [radius, radius, radius])
     w = footprint_weights(pts, every, np.zeros(3), sphere, max_incidence_deg=89.0)
     to_cam = -c / np.linalg.norm(c)
@@ -69,7 +70,10 @@ def test_weights_give_each_zone_of_a_sphere_its_area(radius, distance, ox, oy, s
     mid = split * top
     z1, z2 = psi < mid, (psi >= mid) & (psi < top)
     area_ratio = (1.0 - math.cos(mid)) / (math.cos(mid) - math.cos(top))
-    assert w[z1].sum() / w[z2].sum() == pytest.approx(area_ratio, rel=0.03)
+    # a pixel's solid angle falls as cos^3 of its ray's angle to the optical axis (+z), which the
+    # weights take as constant (module docstring): the pixel's area is the weight times that
+    solid = (pts[:, 2] / np.linalg.norm(pts, axis=1)) ** 3
+    assert (w * solid)[z1].sum() / (w * solid)[z2].sum() == pytest.approx(area_ratio, rel=0.03)
     # the plain count is off by far more than the tolerance: the weights are what makes it right
     assert abs(z1.sum() / z2.sum() / area_ratio - 1.0) > 0.2
 
