@@ -80,10 +80,7 @@ def footprint_weights(
     r = np.linalg.norm(ray, axis=1)
     ray = ray / np.maximum(r, 1e-12)[:, None]
     cos_own = np.abs(np.einsum("ij,ij->i", point_normals(p, surface), ray))
-    local = (p - ellipsoid.center) @ ellipsoid.head2world
-    n_ell = (local / ellipsoid.semi_axes**2) @ ellipsoid.head2world.T
-    n_ell = n_ell / np.maximum(np.linalg.norm(n_ell, axis=1, keepdims=True), 1e-12)
-    cos_ell = np.abs(np.einsum("ij,ij->i", n_ell, ray))
+    cos_ell = np.abs(np.einsum("ij,ij->i", ellipsoid.normal(p), ray))
     cos = np.maximum(np.maximum(cos_own, cos_ell), math.cos(math.radians(max_incidence_deg)))
     w = r * r / cos
     return w / w.mean()
