@@ -164,6 +164,50 @@ def test_ctrl_c_is_one_line_and_exit_130(store: Path) -> None:
     assert "Traceback" not in err and err.strip().splitlines()[-1] == "knitcap: interrupted"
 
 
+def test_ctrl_c_inside_exec_of_a_string_is_still_exit_130_under_python_m(store: Path, tmp_path: Path) -> None:
+    """A Ctrl-C that lands in code run by exec() of a string (SciPy does exec("from numpy import *")
+    while it is imported) made CPython end ``python -m knitcap`` by SIGINT (returncode -2) after
+    the CLI had printed its line and returned 130: found by the real-SIGINT test above on a loaded
+    machine, reproduced 4 times in 6 at 0.6 s. Planted here, run as ``python -m`` (the console
+    script and ``python -c`` exit through SystemExit and never showed it)."""
+    site = tmp_path / "site"
+    site.mkdir()
+    (site / "sitecustomize.py").write_text(
+        "import knitcap.store.core as c\n"
+        "def stop(self):\n    exec('raise KeyboardInterrupt')\n"
+        "c.Store.sessions = stop\n"
+    )
+    env = {k: v for k, v in os.environ.items() if k != "KNITCAP_DEBUG"}
+    env["PYTHONPATH"] = os.pathsep.join([str(site), *filter(None, [env.get("PYTHONPATH")])])
+    proc = subprocess.run(
+        [*KNITCAP, "sessions", "list", "--db", str(store)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env=env,
+    )
+    assert proc.returncode == 130, proc.stderr
+    assert _one_error_line(proc) == "knitcap: interrupted"
+
+
+def test_an_import_interrupted_by_ctrl_c_is_an_interrupt_not_an_internal_error(store: Path) -> None:
+    """A compiled extension whose initialisation is interrupted raises ImportError("initialization
+    failed") from the KeyboardInterrupt (pybind11 does): seen as exit 1, "internal error", on a
+    Ctrl-C 0.9 s after the start; it is an interrupt."""
+    planted = _patched(
+        "import knitcap.store.core as c\n"
+        "def stop(self):\n"
+        "    try:\n        raise KeyboardInterrupt\n"
+        "    except KeyboardInterrupt as exc:\n        raise ImportError('initialization failed') from exc\n"
+        "c.Store.sessions = stop",
+        "sessions",
+        "list",
+        "--db",
+        str(store),
+    )
+    assert planted.returncode == 130 and _one_error_line(planted) == "knitcap: interrupted"
+
+
 @pytest.mark.parametrize(
     "args",
     [

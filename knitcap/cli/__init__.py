@@ -239,6 +239,38 @@ def _run(args: list[str]) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``knitcap`` console script; returns the exit code (module docstring)."""
+    code = _main(argv)
+    if code == EXIT_INTERRUPTED:
+        _forget_exec_interrupt()
+    return code
+
+
+def _forget_exec_interrupt() -> None:
+    """Make an interrupted run end with 130 under ``python -m knitcap`` too.
+
+    CPython (3.11, ``run_eval_code_obj`` in Python/pythonrun.c) remembers a KeyboardInterrupt that
+    escaped code run by ``exec`` of a *string*, and after ``python -m``'s module returns, ends the
+    process by SIGINT (exit status -2) whatever was caught and returned. SciPy runs ``exec("from
+    numpy import *")`` while it is imported, so a Ctrl-C during the imports of a command did this
+    (measured: 4 of 6 runs interrupted 0.6 s after the start on a loaded machine). Every such
+    ``exec`` starts by forgetting the last one's interrupt, so one that finishes clears it."""
+    exec("pass", {})
+
+
+def _caused_by_interrupt(exc: BaseException) -> bool:
+    """Whether ``exc`` was raised from or while handling a KeyboardInterrupt (an extension whose
+    initialisation was interrupted raises ImportError("initialization failed") from it)."""
+    seen: set[int] = set()
+    cur: BaseException | None = exc
+    while cur is not None and id(cur) not in seen:
+        if isinstance(cur, KeyboardInterrupt):
+            return True
+        seen.add(id(cur))
+        cur = cur.__cause__ or cur.__context__
+    return False
+
+
+def _main(argv: list[str] | None) -> int:
     args = list(sys.argv[1:] if argv is None else argv)
     debug, args = _debug_requested(args)
     stdout_at_start = _fd_identity(1)
@@ -304,6 +336,9 @@ def main(argv: list[str] | None = None) -> int:
             return EXIT_USAGE
         except ImportError as exc:
             trace()
+            if _caused_by_interrupt(exc):
+                _say("knitcap: interrupted")
+                return EXIT_INTERRUPTED
             line = _missing_extra(exc)
             if line is None:
                 _say(f"knitcap: error: internal error: {type(exc).__name__}: {_one_line(exc)}{_DEBUG_HINT}")
@@ -332,6 +367,9 @@ def main(argv: list[str] | None = None) -> int:
             return EXIT_USAGE
         except Exception as exc:
             trace()
+            if _caused_by_interrupt(exc):
+                _say("knitcap: interrupted")
+                return EXIT_INTERRUPTED
             _say(f"knitcap: error: internal error: {type(exc).__name__}: {_one_line(exc)}{_DEBUG_HINT}")
             return EXIT_INTERNAL
     except KeyboardInterrupt:  # a second Ctrl-C while the first was being reported
