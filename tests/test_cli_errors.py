@@ -36,6 +36,14 @@ def _patched(code: str, *args: str, env: dict[str, str] | None = None) -> subpro
     )
 
 
+def _stopping_sessions(body: str, *imports: str) -> str:
+    """Code that plants ``body`` (indented into ``def stop(self):``) as ``Store.sessions``, the call
+    that ``sessions list`` makes first."""
+    lines = ["import knitcap.store.core as c", *imports, "def stop(self):"]
+    lines += ["    " + ln for ln in body.splitlines()]
+    return "\n".join([*lines, "c.Store.sessions = stop", ""])
+
+
 def _one_error_line(proc: subprocess.CompletedProcess[str]) -> str:
     lines = [ln for ln in proc.stderr.splitlines() if ln.startswith("knitcap: ")]
     assert len(lines) == 1, proc.stderr
@@ -112,9 +120,7 @@ def test_a_knitcap_error_with_debug_keeps_its_exit_code(tmp_path: Path) -> None:
 
 def test_ctrl_c_is_one_line_and_exit_130(store: Path) -> None:
     planted = _patched(
-        "import knitcap.store.core as c\n"
-        "def stop(self):\n    raise KeyboardInterrupt\n"
-        "c.Store.sessions = stop",
+        _stopping_sessions("raise KeyboardInterrupt"),
         "sessions",
         "list",
         "--db",
@@ -122,10 +128,10 @@ def test_ctrl_c_is_one_line_and_exit_130(store: Path) -> None:
     )
     assert planted.returncode == 130 and _one_error_line(planted) == "knitcap: interrupted"
     told = _patched(
-        "import knitcap.store.core as c\n"
-        "from knitcap.errors import Interrupted\n"
-        "def stop(self):\n    raise Interrupted('every finished rollout is stored; resume with --resume 1')\n"
-        "c.Store.sessions = stop",
+        _stopping_sessions(
+            "raise Interrupted('every finished rollout is stored; resume with --resume 1')",
+            "from knitcap.errors import Interrupted",
+        ),
         "sessions",
         "list",
         "--db",
@@ -172,11 +178,7 @@ def test_ctrl_c_inside_exec_of_a_string_is_still_exit_130_under_python_m(store: 
     script and ``python -c`` exit through SystemExit and never showed it)."""
     site = tmp_path / "site"
     site.mkdir()
-    (site / "sitecustomize.py").write_text(
-        "import knitcap.store.core as c\n"
-        "def stop(self):\n    exec('raise KeyboardInterrupt')\n"
-        "c.Store.sessions = stop\n"
-    )
+    (site / "sitecustomize.py").write_text(_stopping_sessions("exec('raise KeyboardInterrupt')"))
     env = {k: v for k, v in os.environ.items() if k != "KNITCAP_DEBUG"}
     env["PYTHONPATH"] = os.pathsep.join([str(site), *filter(None, [env.get("PYTHONPATH")])])
     proc = subprocess.run(
@@ -195,11 +197,10 @@ def test_an_import_interrupted_by_ctrl_c_is_an_interrupt_not_an_internal_error(s
     failed") from the KeyboardInterrupt (pybind11 does): seen as exit 1, "internal error", on a
     Ctrl-C 0.9 s after the start; it is an interrupt."""
     planted = _patched(
-        "import knitcap.store.core as c\n"
-        "def stop(self):\n"
-        "    try:\n        raise KeyboardInterrupt\n"
-        "    except KeyboardInterrupt as exc:\n        raise ImportError('initialization failed') from exc\n"
-        "c.Store.sessions = stop",
+        _stopping_sessions(
+            "try:\n    raise KeyboardInterrupt\n"
+            "except KeyboardInterrupt as exc:\n    raise ImportError('initialization failed') from exc"
+        ),
         "sessions",
         "list",
         "--db",
