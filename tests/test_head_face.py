@@ -322,3 +322,79 @@ def test_the_profile_tip_is_never_extrapolated_into_the_shadow_under_the_nose(la
     got = _profile_tip(img, cand, prof, tip, np.zeros(3))
     assert got[2] >= img.row_z(last) - 1e-12  # not below the last row with a reading
     assert got[2] <= img.row_z(tip - 3) + 1e-12
+
+
+def test_the_nose_tip_is_the_foremost_of_the_chosen_axis_hypotheses_by_hand():
+    """foremost_tip, which find_face and decide_frames share: the chosen axis's other hypothesis
+    gives the tip only where its profile stands more than TIP_FORWARD_MARGIN further forward and
+    it has a nose; hypotheses of other axes, without a nose or without a reading never do."""
+    from knitcap.head.face import TIP_FORWARD_MARGIN, foremost_tip
+
+    m = TIP_FORWARD_MARGIN
+    axes = [(90, 1.5), (90, 1.5), (91, 1.5), (90, 1.5)]
+    ridge = [0.01, 0.01, 0.01, 0.01]
+    # candidate 1 (same axis) stands 2 margins further forward: it gives the tip
+    assert foremost_tip(0, axes, [0.080, 0.080 + 2 * m, 0.2, np.nan], ridge) == 1
+    # within the margin: the chosen one stays
+    assert foremost_tip(0, axes, [0.080, 0.080 + 0.9 * m, 0.2, np.nan], ridge) == 0
+    # the foremost of several on the same axis
+    assert foremost_tip(0, axes, [0.080, 0.080 + 2 * m, 0.2, 0.080 + 3 * m], ridge) == 3
+    # a hypothesis without a nose is never taken, however far forward
+    assert foremost_tip(0, axes, [0.080, 0.080 + 2 * m, 0.2, np.nan], [0.01, MIN_RIDGE, 0.01, 0.01]) == 0
+    # another axis (q 91) is never taken, even far forward; a phi that differs is another axis too
+    assert foremost_tip(0, [(90, 1.5), (90, 1.6), (91, 1.5)], [0.08, 0.2, 0.2], ridge[:3]) == 0
+    # the chosen one without a reading: any other hypothesis of its axis with one is in front
+    assert foremost_tip(0, axes[:2], [np.nan, 0.05], ridge[:2]) == 1
+    assert foremost_tip(2, axes, [0.3, 0.3, 0.08, 0.3], ridge) == 2  # alone on its axis
+    assert foremost_tip(1, [7, 7, 8], [0.1, 0.09, 0.2], ridge[:3]) == 0  # axis keys as numbers
+
+
+@pytest.mark.parametrize(
+    ("dr", "dc", "valid"),
+    [(0, 0, True), (5, 0, True), (0, 6, True), (9, 0, True), (15, 0, False), (0, 14, False)],
+)
+def test_the_cue_ncc_is_judged_on_the_cells_a_window_has_past_the_image_edge(dr, dc, valid):
+    """The template pasted into an image so that its window reaches ``dr`` rows past the bottom
+    and ``dc`` columns past the right edge: with at least 60 % of the cells inside, the cue NCC is
+    the correlation of the cells inside (computed here with np.corrcoef), 1 for the template
+    itself; with fewer it is -1 (no evidence), as the window wholly inside is judged."""
+    from knitcap.head.face import _ncc_at
+    from knitcap.head.symmetry import nose_template
+
+    t = nose_template()
+    th, tw = t.shape
+    rng = np.random.default_rng(dr * 31 + dc)
+    rows, cols = 40, 40
+    depth = rng.normal(0.0, 0.01, (rows, cols))
+    r0, c0 = rows - th + dr, cols - tw + dc  # the window's top-left corner in the image
+    inside = np.zeros_like(t, dtype=bool)
+    inside[: th - dr, : tw - dc] = True
+    noisy = t + rng.normal(0.0, 2e-4, t.shape)
+    depth[r0 : r0 + th - dr, c0 : c0 + tw - dc] = noisy[inside].reshape(th - dr, tw - dc)
+    tip_row0 = 17
+    q = 2 * (c0 + tw // 2)  # an axis on a column (even half-column)
+    got = _ncc_at(depth, q, t, tip_row0, r0 + tip_row0)
+    if not valid:
+        assert got == -1.0
+        return
+    want = np.corrcoef(noisy[inside], t[inside])[0, 1]
+    assert got == pytest.approx(want, abs=1e-9) and got > 0.99
+
+
+def test_an_axis_between_two_columns_takes_the_cells_either_placement_has():
+    """An axis between columns (odd half-column q) averages the window at the two placements;
+    where one placement has no reading the other's is taken, so that a sparse image (empty cells
+    on alternate columns, as a 640 x 480 camera leaves them) keeps its evidence."""
+    from knitcap.head.face import _ncc_at
+    from knitcap.head.symmetry import nose_template
+
+    t = nose_template()
+    th, tw = t.shape
+    rows, cols, r0, c0 = 40, 40, 5, 6
+    depth = np.full((rows, cols), np.nan)
+    depth[r0 : r0 + th, c0 : c0 + tw + 1] = np.hstack([t, t[:, -1:]])  # a smooth nose, one column wider
+    depth[:, ::2] = np.nan  # every other column empty: each placement alone has half the cells
+    q = 2 * (c0 + tw // 2) + 1
+    got = _ncc_at(depth, q, t, 17, r0 + 17)
+    assert got > 0.9  # the two placements together fill the window
+    assert _ncc_at(depth, q - 1, t, 17, r0 + 17) == -1.0  # one placement alone: about half < 60 %

@@ -53,7 +53,12 @@ the quadratic model is fitted where faces are, and beyond them it can extrapolat
 Decision: the paper's choice (best NCC) stands where the paper is confident (NCC >= 0.83) and the
 evidence agrees that it is a face; otherwise the best-ranked candidate is taken. On the paper's
 path, the profile's tip on the paper's axis replaces the template's nose where the two lie within
-``PAPER_TIP_AGREE`` of each other. The fit is
+``PAPER_TIP_AGREE`` of each other. Of the two tip hypotheses of the chosen axis, the one whose
+profile stands more than :data:`TIP_FORWARD_MARGIN` further forward gives the nose tip
+(:func:`foremost_tip`): the chosen hypothesis says that this axis is the face, and the nose tip is
+the face profile's foremost point (on the report population the template's row had put it on the
+nose's underside, 11-19 mm from the tip, while the profile's peak on the same axis was 2-4 mm off).
+The fit is
 refused only when the head is turned away (the face found is turned more than
 ``max_face_angle_deg`` from the camera, or the confidence that any candidate is a face is below
 ``min_confidence``: no face toward the camera) or when what was segmented is not a head (no
@@ -103,6 +108,19 @@ PRIOR_HALF_WIDTH_DEG = 60.0
 #: The template's best row on an axis is judged as a second nose tip where it lies further than
 #: this (m) from the profile's.
 TIP_HYPOTHESIS_APART = 0.009
+#: Of two nose-tip hypotheses on the chosen axis, the other one's tip replaces the chosen one's where
+#: the smoothed profile stands further forward there by more than this (m): the nose tip is the
+#: profile's foremost point, and the face model, trained to tell a face (nose within 15 mm) from
+#: none, does not rank two tips of one face by how close they are. 3 mm is about twice the profile's
+#: noise on the active-stereo camera (its depth error is 4 mm a pixel at 1 m, then smoothed); on
+#: the tuning population smaller margins swapped in noise bumps of the D435 (a tip 27-31 mm off)
+#: and larger ones changed nothing more.
+TIP_FORWARD_MARGIN = 0.003
+#: The cues that read the surface beside the axis (``ridge``, ``eyes``) take, where the cell at
+#: their distance is empty, the first reading up to this many cells (3 mm each) further out: a
+#: Kinect v1 leaves the cells 21 mm either side of a nose tip empty in its shadow on some frames of a
+#: head turned by 30 degrees, and the ridge was then "no nose" and the face refused.
+SIDE_REACH = 3
 #: A face found further than this from the camera is a head turned away (degrees).
 MAX_FACE_ANGLE_DEG = 80.0
 #: A candidate whose tip stands no higher than this (m) above the surface 21 mm either side (the
@@ -125,6 +143,9 @@ class FaceCandidate:
     tip_row: int
     paper_ncc: float
     paper_row: int
+    #: how far forward the smoothed profile stands at the tip (m along the axis direction from the
+    #: range image's centre; NaN without a reading): tip hypotheses of one axis are compared by it
+    forward: float = math.nan
 
     def vector(self) -> FloatArray:
         return np.array([self.cues[k] for k in CUES])
@@ -228,9 +249,18 @@ def axis_cues(
     ncols = img.depth.shape[1]
 
     def side_mean(r: NDArray[np.intp], off: int = w) -> FloatArray:
-        vals = [smooth[np.clip(r, 0, n - 1), k] for k in (c - off, c + off) if 0 <= k < ncols]
-        if not vals:
-            return np.full(len(r), np.nan)
+        # per side, the cell ``off`` columns out, or where that one is empty (the shadow a nose
+        # casts beside itself on a structured-light or stereo camera) the first reading up to
+        # SIDE_REACH further out
+        rr = np.clip(r, 0, n - 1)
+        vals = []
+        for sign in (-1, 1):
+            v = np.full(len(rr), np.nan)
+            for extra in range(SIDE_REACH + 1):
+                k = c + sign * (off + extra)
+                if 0 <= k < ncols:
+                    v = np.where(np.isfinite(v), v, smooth[rr, k])
+            vals.append(v)
         stack = np.stack(vals)
         cnt = np.isfinite(stack).sum(axis=0)
         return np.where(cnt > 0, np.nansum(stack, axis=0) / np.maximum(cnt, 1), np.nan)
@@ -309,7 +339,7 @@ def axis_cues(
         cues["ridge"] = -0.05
     else:
         nose = _profile_tip(img, cand, prof, tip, nose)
-    return FaceCandidate(cand, cues, nose, tip, paper_ncc, paper_row)
+    return FaceCandidate(cand, cues, nose, tip, paper_ncc, paper_row, float(tip_val))
 
 
 def _profile_tip(img: Any, cand: AxisCandidate, prof: FloatArray, tip: int, point: FloatArray) -> FloatArray:
@@ -359,13 +389,19 @@ def _ncc_at(
     from knitcap.head.symmetry import _masked_ncc
 
     th, tw = template.shape
-    c0 = q // 2 - tw // 2
-    r0 = tip - tip_row0
-    if c0 < 0 or c0 + tw + 1 > depth.shape[1] or r0 < 0 or r0 + th > depth.shape[0]:
+    # the image padded with empty cells, so that a window reaching past its edge (a tip near the
+    # bottom of a head cut under the nose, an axis near the side of a turned head) is judged on the
+    # cells it has: _masked_ncc asks for 60 % of them
+    padded = np.pad(depth, ((th, th), (tw + 1, tw + 1)), constant_values=np.nan)
+    c0 = q // 2 - tw // 2 + tw + 1
+    r0 = tip - tip_row0 + th
+    if c0 < 0 or c0 + tw + 1 > padded.shape[1] or r0 < 0 or r0 + th > padded.shape[0]:
         return -1.0
-    win = depth[r0 : r0 + th, c0 : c0 + tw]
-    if q % 2:
-        win = 0.5 * (win + depth[r0 : r0 + th, c0 + 1 : c0 + 1 + tw])
+    win = padded[r0 : r0 + th, c0 : c0 + tw]
+    if q % 2:  # an axis between two columns: the mean of the two placements where they have a reading
+        two = np.stack([win, padded[r0 : r0 + th, c0 + 1 : c0 + 1 + tw]])
+        cnt = np.isfinite(two).sum(axis=0)
+        win = np.where(cnt > 0, np.nansum(two, axis=0) / np.maximum(cnt, 1), np.nan)
     if detrend:
         win, template = _relief(win, template)
     return float(_masked_ncc(win[None], template)[0])
@@ -538,6 +574,23 @@ def choose_candidate(
     return best, "evidence", conf
 
 
+def foremost_tip(chosen: int, axis_keys: ArrayLike, forward: ArrayLike, ridge: ArrayLike) -> int:
+    """The candidate whose nose tip the face takes once candidate ``chosen`` is chosen: of the
+    hypotheses on the same axis (equal ``axis_keys``) that have a nose (:func:`has_nose` on
+    ``ridge``), the one whose profile stands furthest forward at its tip (``forward``, m), where
+    that is more than :data:`TIP_FORWARD_MARGIN` in front of the chosen one's; else ``chosen``.
+    ``axis_keys``: per candidate a number or a row of numbers naming its axis."""
+    fw = np.asarray(forward, float)
+    keys = np.asarray(axis_keys, float).reshape(len(fw), -1)
+    ok = np.all(keys == keys[chosen], axis=1) & has_nose(ridge) & np.isfinite(fw)
+    ok[chosen] = False
+    base = fw[chosen] if np.isfinite(fw[chosen]) else -np.inf
+    ok &= fw > base + TIP_FORWARD_MARGIN
+    if not np.any(ok):
+        return chosen
+    return int(np.flatnonzero(ok)[np.argmax(fw[ok])])
+
+
 def find_face(
     points: ArrayLike,
     viewpoint: ArrayLike | None,
@@ -581,7 +634,15 @@ def find_face(
             f"the head is turned away: its face looks {angle:.0f} degrees away from the camera "
             f"(more than {max_face_angle_deg:.0f}; confidence {confidence:.2f})"
         )
-    if method == "paper":
+    tip = foremost_tip(
+        chosen,
+        [(k.axis.q, k.axis.phi) for k in cands],
+        [k.forward for k in cands],
+        [k.cues["ridge"] for k in cands],
+    )
+    if tip != chosen:
+        nose = cands[tip].nose_tip
+    elif method == "paper":
         # the paper's axis and nose; the nose refined to the profile's tip on that axis where the
         # two agree (the template's row is the best match of a whole window, not the tip itself)
         nose = nose_on_axis(p, c.axis, c.paper_row)

@@ -32,6 +32,7 @@ from knitcap.head.face import (
     PRIOR_HALF_WIDTH_DEG,
     FaceModel,
     choose_candidate,
+    foremost_tip,
     has_nose,
     quadratic_features,
 )
@@ -142,7 +143,8 @@ def fit_face_model(
 def decide_frames(model: FaceModel, rows: list[dict[str, Any]]) -> dict[str, int]:
     """How ``model`` decides the frames of candidate ``rows`` as :func:`knitcap.head.face.find_face`
     decides them (:func:`knitcap.head.face.choose_candidate`), refused below the threshold or beyond
-    the angle. Returns the faces refused, the faces given a wrong candidate, the
+    the angle, the nose tip taken as :func:`knitcap.head.face.foremost_tip` takes it. Returns the
+    faces refused, the faces given a wrong candidate, the
     turned-away heads accepted, and the counts of face and turned-away frames (a face: a frame with
     |yaw| <= 25 degrees, not turned away)."""
     logits = model.logit(np.array([[r[c] for c in CUES] for r in rows], float))
@@ -158,6 +160,17 @@ def decide_frames(model: FaceModel, rows: list[dict[str, Any]]) -> dict[str, int
             j = int(ids[k])
             angle = PRIOR_HALF_WIDTH_DEG * math.sqrt(max(rows[j]["angle"], 0.0))
             accepted = bool(conf[k] >= model.min_confidence) and angle <= MAX_FACE_ANGLE_DEG
+            if "forward" in rows[j]:  # the nose tip find_face takes (rows of older runs lack it)
+                j = int(
+                    ids[
+                        foremost_tip(
+                            k,
+                            [(rows[i]["q"], rows[i]["phi"]) for i in ids],
+                            [rows[i]["forward"] for i in ids],
+                            [rows[i]["ridge"] for i in ids],
+                        )
+                    ]
+                )
         if rows[ids[0]]["away"]:
             out["away"] += 1
             out["away_accepted"] += int(accepted)

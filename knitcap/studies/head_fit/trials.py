@@ -173,6 +173,9 @@ def face_candidate_rows(
                 "paper_nose_error_mm": paper_err,
                 "heading_error_deg": head_err,
                 "paper_ncc": c.paper_ncc,
+                "q": c.axis.q,
+                "phi": c.axis.phi,
+                "forward": c.forward,
                 **c.cues,
             }
         )
