@@ -398,3 +398,65 @@ def test_an_axis_between_two_columns_takes_the_cells_either_placement_has():
     got = _ncc_at(depth, q, t, 17, r0 + 17)
     assert got > 0.9  # the two placements together fill the window
     assert _ncc_at(depth, q - 1, t, 17, r0 + 17) == -1.0  # one placement alone: about half < 60 %
+
+
+def test_find_face_takes_the_nose_tip_of_the_foremost_hypothesis_on_its_axis(mannequin, monkeypatch):
+    """find_face keeps the chosen candidate (its axis, confidence and method) but takes the nose tip
+    of a hypothesis on the same axis whose profile stands more than TIP_FORWARD_MARGIN further
+    forward; one on another axis, or within the margin, leaves the tip alone."""
+    from knitcap.head.face import TIP_FORWARD_MARGIN
+
+    pts, vp, _ = _head_points(mannequin, 0.0, 3)
+    cands = face_candidates(pts, vp)
+    base = find_face(pts, vp)
+    k = base.chosen
+    chosen = cands[k]
+    planted = np.asarray(chosen.nose_tip) + np.array([0.0, 0.0, -0.012])  # a tip 12 mm lower
+
+    def twin(forward_gain: float, same_axis: bool = True):
+        axis = chosen.axis if same_axis else dataclasses.replace(chosen.axis, q=chosen.axis.q + 7)
+        # a second hypothesis ranked far below the chosen one (its relief and template gone)
+        cues = dict(chosen.cues, relief=-0.5, ncc=0.0)
+        return dataclasses.replace(
+            chosen, axis=axis, cues=cues, nose_tip=planted, forward=chosen.forward + forward_gain
+        )
+
+    for gain, same, moved in [
+        (2 * TIP_FORWARD_MARGIN, True, True),
+        (0.5 * TIP_FORWARD_MARGIN, True, False),
+        (2 * TIP_FORWARD_MARGIN, False, False),
+    ]:
+        extra = twin(gain, same)
+        monkeypatch.setattr(face_mod, "face_candidates", lambda *a, _e=extra, **kw: [*cands, _e])
+        face = find_face(pts, vp)
+        assert face.chosen == k and face.confidence == pytest.approx(base.confidence)
+        assert face.method == base.method
+        if moved:
+            np.testing.assert_allclose(face.symmetry.nose_tip, planted)
+        else:
+            np.testing.assert_allclose(face.symmetry.nose_tip, base.symmetry.nose_tip)
+
+
+def test_the_ridge_is_read_past_the_shadow_beside_the_nose(mannequin):
+    """The cells 21 mm either side of the nose tip emptied (the shadow a structured-light camera
+    leaves beside a nose) over the tip's rows: the ridge cue takes the first reading further out,
+    stays within 3 mm of the ridge read on the full image and positive (a nose), where reading the
+    empty cells alone gave "no nose" (-0.05) and the ridge gate removed the face."""
+    from knitcap.head.face import axis_cues
+    from knitcap.head.symmetry import nose_template, template_tip_row
+
+    pts, vp, f = _head_points(mannequin, 0.0, 3)
+    truth = _true_direction(f)
+    cand = max(face_candidates(pts, vp), key=lambda c: c.axis.d @ truth)
+    ax = cand.axis
+    img = ax.image
+    c, w = ax.q // 2, round(0.021 / img.cell)
+    rows = slice(max(cand.tip_row - 3, 0), cand.tip_row + 4)
+    depth = img.depth.copy()
+    depth[rows, c - w - 1 : c - w + 2] = np.nan  # three columns each side: a shadow 9 mm wide
+    depth[rows, c + w - 1 : c + w + 2] = np.nan
+    shadowed = dataclasses.replace(ax, image=dataclasses.replace(img, depth=depth))
+    cell = img.cell
+    got = axis_cues(pts, shadowed, vp, nose_template(cell), template_tip_row(cell), tip_row=cand.tip_row)
+    assert got.cues["ridge"] > MIN_RIDGE
+    assert abs(got.cues["ridge"] - cand.cues["ridge"]) < 0.003
