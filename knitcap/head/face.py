@@ -188,6 +188,13 @@ def _smoothed(depth: FloatArray) -> FloatArray:
         return np.where(n > 0.15, s / np.maximum(n, 1e-12), np.nan)
 
 
+def _finite_mean(x: FloatArray, axis: int) -> FloatArray:
+    """The mean of the finite values of ``x`` along ``axis`` (NaN where there are none), without
+    warnings."""
+    cnt = np.isfinite(x).sum(axis=axis)
+    return np.where(cnt > 0, np.nansum(x, axis=axis) / np.maximum(cnt, 1), np.nan)
+
+
 def _profile(img: Any, q: int, smooth: FloatArray) -> FloatArray:
     """The range image's profile on the mirror axis (half-column q): per row, the smoothed image
     on the axis (the mean of the two columns beside an axis between columns), then a 3-row running
@@ -195,9 +202,7 @@ def _profile(img: Any, q: int, smooth: FloatArray) -> FloatArray:
     c = q // 2
     col = smooth[:, c]
     if q % 2 and c + 2 <= smooth.shape[1]:
-        two = smooth[:, c : c + 2]
-        cnt = np.isfinite(two).sum(axis=1)
-        col = np.where(cnt > 0, np.nansum(two, axis=1) / np.maximum(cnt, 1), np.nan)
+        col = _finite_mean(smooth[:, c : c + 2], axis=1)
     pad = np.pad(col, 1, constant_values=np.nan)
     win = np.stack([pad[:-2], pad[1:-1], pad[2:]])
     # the median of the finite ones among three (a NaN-free running median, no warnings)
@@ -261,9 +266,7 @@ def axis_cues(
                 if 0 <= k < ncols:
                     v = np.where(np.isfinite(v), v, smooth[rr, k])
             vals.append(v)
-        stack = np.stack(vals)
-        cnt = np.isfinite(stack).sum(axis=0)
-        return np.where(cnt > 0, np.nansum(stack, axis=0) / np.maximum(cnt, 1), np.nan)
+        return _finite_mean(np.stack(vals), axis=0)
 
     # the tip: among the profile's local maxima below the top 4 cm, the one that stands out most
     # of the profile above and below it (both sides) and of the face beside it, and lies furthest
@@ -399,9 +402,7 @@ def _ncc_at(
         return -1.0
     win = padded[r0 : r0 + th, c0 : c0 + tw]
     if q % 2:  # an axis between two columns: the mean of the two placements where they have a reading
-        two = np.stack([win, padded[r0 : r0 + th, c0 + 1 : c0 + 1 + tw]])
-        cnt = np.isfinite(two).sum(axis=0)
-        win = np.where(cnt > 0, np.nansum(two, axis=0) / np.maximum(cnt, 1), np.nan)
+        win = _finite_mean(np.stack([win, padded[r0 : r0 + th, c0 + 1 : c0 + 1 + tw]]), axis=0)
     if detrend:
         win, template = _relief(win, template)
     return float(_masked_ncc(win[None], template)[0])
