@@ -89,6 +89,15 @@ def test_small_population_study_writes_consistent_tables(small_study):
     for r in result["rows"]:
         if not r["refused"]:
             assert r["ratio"] == pytest.approx(r["rmsd_true_mm"] / r["best_rmsd_mm"])
+            parts = [r[f"nose_error_{k}_mm"] for k in ("lateral", "forward", "up")]
+            assert float(np.linalg.norm(parts)) == pytest.approx(r["nose_error_mm"], rel=1e-9)
+    for s in summary["per_sensor"]:
+        mine = [
+            r for r in result["rows"] if r["sensor"] == s["sensor"] and not r["away"] and not r["refused"]
+        ]
+        assert s["median_nose_offset_mm"]["up"] == pytest.approx(
+            float(np.median([r["nose_error_up_mm"] for r in mine]))
+        )
 
 
 def test_sensor_summary_counts_refusals_with_wilson_intervals():

@@ -58,6 +58,10 @@ def sensor_summary(rows: list[dict[str, Any]], sensor: str) -> dict[str, Any]:
         "median_nose_mm": q(nose, 50),
         "max_nose_mm": float(nose.max()) if len(nose) else math.nan,
         "nose_over_10mm": int(np.sum(nose > TARGETS["nose_mm"])),
+        "median_nose_offset_mm": {  # per component, in the head's frame (x right, y forward, z up)
+            k: q(np.array([r[f"nose_error_{k}_mm"] for r in fitted if f"nose_error_{k}_mm" in r]), 50)
+            for k in ("lateral", "forward", "up")
+        },
         "median_heading_deg": q(head, 50),
         "max_heading_deg": float(head.max()) if len(head) else math.nan,
         "heading_over_5deg": int(np.sum(head > TARGETS["heading_deg"])),
@@ -215,6 +219,7 @@ def markdown(
         "sensor",
         "p90 ratio",
         "median nose mm",
+        "median nose offset mm (right / forward / up)",
         "faces with nose > 10 mm",
         "median heading deg",
         "faces with heading > 5 deg",
@@ -229,6 +234,11 @@ def markdown(
                     s["sensor"],
                     _fmt(s["p90_ratio"], 3),
                     _fmt(s["median_nose_mm"], 1),
+                    " / ".join(
+                        "-" if v is None or not math.isfinite(v) else f"{v:+.1f}"
+                        for v in s.get("median_nose_offset_mm", {}).values()
+                    )
+                    or "-",
                     f"{s['nose_over_10mm']}/{s['fitted']}",
                     _fmt(s["median_heading_deg"], 1),
                     f"{s['heading_over_5deg']}/{s['fitted']}",

@@ -113,6 +113,9 @@ def run_population_trial(
     e = head.ellipsoid
     rmsd = float(np.sqrt(np.mean(e.signed_distance(upper) ** 2)))
     face = head.extra["face"]
+    # the nose's error in the head's own frame (the mesh's: x towards the head's right, y forward,
+    # z up): where the nose went, not only how far
+    lateral, forward, up = (1000 * (f.mesh2world[:3, :3].T @ (head.nose_tip - nose_true))).tolist()
     rec.update(
         refused=False,
         reason="",
@@ -122,6 +125,9 @@ def run_population_trial(
         rmsd_true_mm=1000 * rmsd,
         ratio=rmsd / subject.best_rmsd,
         nose_error_mm=1000 * float(np.linalg.norm(head.nose_tip - nose_true)),
+        nose_error_lateral_mm=lateral,
+        nose_error_forward_mm=forward,
+        nose_error_up_mm=up,
         heading_error_deg=heading_error_deg(e.v, v_true),
         a_mm=1000 * e.a,
         b_mm=1000 * e.b,
