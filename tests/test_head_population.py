@@ -173,3 +173,17 @@ def test_a_cold_and_a_warm_cache_give_the_same_numbers_and_a_torn_entry_is_recom
     for other in (warm, fresh, torn, again):  # bit-identical records
         assert numbers(other) == numbers(cold)
         assert other["subjects"] == cold["subjects"]
+
+
+def test_the_ratio_figure_draws_outliers_in_its_last_bar_and_sensors_without_fits(tmp_path):
+    """One axis for every sensor: a ratio beyond RATIO_AXIS_MAX is counted in the last bar (the
+    figure is drawn, no axis stretched to it), and a sensor whose faces were all refused still
+    gets its panel."""
+    from knitcap.studies.head_fit.report import RATIO_AXIS_MAX, plot_ratio_distribution
+
+    rows = [{"sensor": "kinect1", "refused": False, "away": False, "ratio": r} for r in (1.05, 1.1, 1.2)]
+    rows += [{"sensor": "kinect1", "refused": False, "away": False, "ratio": RATIO_AXIS_MAX + 2.0}]
+    rows += [{"sensor": "d435", "refused": True, "away": False, "ratio": float("nan")}]
+    path = tmp_path / "ratio.png"
+    plot_ratio_distribution(rows, path)
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -313,6 +313,10 @@ def markdown(
     return "\n".join(lines) + "\n"
 
 
+#: The ratio figure's axis ends here on every sensor; larger ratios go in its last bar.
+RATIO_AXIS_MAX = 2.2
+
+
 def plot_ratio_distribution(rows: list[dict[str, Any]], path: Path) -> None:
     """Histogram of the ratio per sensor, the targets marked."""
     import matplotlib
@@ -321,13 +325,28 @@ def plot_ratio_distribution(rows: list[dict[str, Any]], path: Path) -> None:
     import matplotlib.pyplot as plt
 
     sensors = sorted({r["sensor"] for r in rows})
-    fig, axes = plt.subplots(1, len(sensors), figsize=(4.2 * len(sensors), 3.2), sharey=True, squeeze=False)
+    fig, axes = plt.subplots(
+        1, len(sensors), figsize=(4.2 * len(sensors), 3.2), sharex=True, sharey=True, squeeze=False
+    )
+    # one scale for every sensor; fits beyond RATIO_AXIS_MAX are counted in the last bar and named
+    edges = np.arange(0.9, RATIO_AXIS_MAX + 0.025 + 1e-9, 0.025)
     for ax, s in zip(axes[0], sensors, strict=True):
-        x = [r["ratio"] for r in rows if r["sensor"] == s and not r["refused"] and not r["away"]]
-        ax.hist(x, bins=np.arange(0.9, max(2.0, max(x, default=1.0)) + 0.05, 0.025), color="tab:blue")
+        x = np.array([r["ratio"] for r in rows if r["sensor"] == s and not r["refused"] and not r["away"]])
+        ax.hist(np.minimum(x, edges[-1] - 0.0125), bins=edges, color="tab:blue")
+        over = x[x > RATIO_AXIS_MAX]
+        if len(over):
+            ax.annotate(
+                f"{len(over)} above {RATIO_AXIS_MAX:g}\n(max {over.max():.2f}) in the last bar",
+                xy=(edges[-1] - 0.0125, 1),
+                xytext=(0.97, 0.45),
+                textcoords="axes fraction",
+                ha="right",
+                fontsize=7,
+                arrowprops={"arrowstyle": "->", "lw": 0.6},
+            )
         ax.axvline(1.15, color="tab:orange", ls="--", label="median target 1.15")
         ax.axvline(1.3, color="tab:red", ls="--", label="worst target 1.3")
-        if x:
+        if len(x):
             ax.axvline(float(np.median(x)), color="k", label=f"median {np.median(x):.3f}")
         ax.set_title(s)
         ax.set_xlabel("true upper-head RMSD / best spheroid's")
