@@ -319,8 +319,9 @@ def axis_cues(
         eyes = np.nan
     eyes = float(eyes) if np.isfinite(eyes) else -0.01
     paper_ncc, paper_row = nose_along_axis(img, cand.q, template, tip_row0)
-    ncc_tip = _ncc_at(smooth, cand.q, _smoothed(template), tip_row0, tip)
-    relief = _ncc_at(smooth, cand.q, _smoothed(template), tip_row0, tip, detrend=True)
+    smooth_template = _smoothed(template)
+    ncc_tip = _ncc_at(smooth, cand.q, smooth_template, tip_row0, tip)
+    relief = _ncc_at(smooth, cand.q, smooth_template, tip_row0, tip, detrend=True)
     angle = 0.0 if toward is None else face_angle_deg(cand.d, toward, img.center)
     cues = {
         "measure": cand.measure,
