@@ -10,6 +10,7 @@ import math
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -127,6 +128,45 @@ def test_presses_are_idempotent_and_conflicts_refused(tmp_path: Path) -> None:
     done = [r for r in rows if r["status"] == "done"]
     assert len(done) == 1 and done[0]["theta_fail"] == pytest.approx(theta)
     assert client.post("/api/rollouts/99999/run").status_code == 404
+    con.close()
+
+
+class SlowToReturnStop(SimDriver):
+    """A driver whose ``stop()`` returns only once the console has journalled the job executed:
+    the order in which a stopped robot and a busy web server may meet (a CI run did)."""
+
+    finished: Callable[[], bool] = staticmethod(lambda: True)
+
+    def stop(self) -> float | None:
+        theta = super().stop()
+        deadline = time.monotonic() + 10.0
+        while not self.finished() and time.monotonic() < deadline:
+            time.sleep(0.002)
+        return theta
+
+
+@pytest.mark.parametrize("keyed", [False, True])
+def test_a_stop_is_journalled_when_the_job_finishes_before_the_press_is(tmp_path: Path, keyed: bool) -> None:
+    drv = SlowToReturnStop(
+        ToyWorld.from_params(half_width=0.2), speed=2.0, prepare_time=0.0, tick=0.002, stop_on_slip=False
+    )
+    con = Console(tmp_path / "s.sqlite", drv, out=tmp_path / "out", duration=1.0, samples=40)
+    client = TestClient(create_app(con), base_url=LOCAL, headers=WRITE)
+    st = client.post("/api/sessions", json={"seed": 4}).json()
+    sid, path, key = st["session"]["id"], st["queue"][0]["path"], st["queue"][0]["key"]
+    if not keyed:  # the console's lock is not held while the robot stops: the thread finishes first
+        drv.finished = lambda: con.board.jobs[key].phase == "executed"  # type: ignore[method-assign]
+    client.post(path + "/run")
+    wait_phase(client, "running")
+    time.sleep(0.1)
+    st = client.post(path + "/stop" if keyed else "/api/stop").json()
+    st = wait_phase(client, "label")
+    assert st["job"]["execution"]["stopped"]
+    stops = con.journal.events(sid, job=key, kind="stop")
+    assert [e.data["attempt"] for e in stops] == [1]
+    assert stops[0].data["theta"] == pytest.approx(st["job"]["execution"]["theta_stop"])
+    assert client.post("/api/stop").status_code == 200  # the pedal again: nothing moves, nothing new
+    assert len(con.journal.events(sid, kind="stop")) == 1
     con.close()
 
 

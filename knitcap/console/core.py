@@ -259,9 +259,10 @@ class Console:
         """STOP: whatever moves (``key`` None: the robot stops first of all, before any lock) or
         job ``key``, which must be moving (:meth:`JobBoard.check_stop`); theta at the press is kept."""
         if key is None:
+            pressed = self.board.pressed()
             theta = self.driver.stop()
             with self._lock:
-                self.board.record_stop(theta)
+                self.board.record_stop(theta, pressed)
                 return self.state()
         with self._lock:
             job = self.job(key)

@@ -349,20 +349,35 @@ class JobBoard:
             return False
         raise ConsoleConflict(f"{job.key} is {job.phase}, not moving: nothing was stopped")
 
-    def record_stop(self, theta: float | None) -> None:
-        """Journal the STOP (theta at the press) of the job that moves, if one does; the robot
-        was stopped by the caller (``driver.stop()``, first of all)."""
-        moving = self.moving()
-        if moving is None or self.session_id is None:
+    def pressed(self) -> tuple[Job, int] | None:
+        """The job that moves and its attempt, read at a STOP press before the robot is stopped
+        (without the lock: two attribute reads; :meth:`record_stop` journals the press for it)."""
+        job = self.moving()
+        return None if job is None else (job, job.attempt)
+
+    def record_stop(self, theta: float | None, pressed: tuple[Job, int] | None = None) -> None:
+        """Journal the STOP (theta at the press) of the job that moved at the press (``pressed``,
+        from :meth:`pressed`) or, without it, of the job that moves now; the robot was stopped by
+        the caller (``driver.stop()``, first of all).
+
+        A stopped driver returns from ``execute`` at once, so the execution thread may journal the
+        job ``executed`` (or ``aborted``) between the press and this call: the press is journalled
+        all the same, for the attempt that moved when it came."""
+        if pressed is None:
+            pressed = self.pressed()
+        if pressed is None or self.session_id is None:
             return
+        job, attempt = pressed
+        if job.attempt != attempt or job.phase not in (*MOVING, "executed", "queued"):
+            return  # run again (or labelled) since the press: that attempt was not the one stopped
         self.journal.add(
             self.session_id,
-            moving.key,
+            job.key,
             "stop",
-            {"attempt": moving.attempt, "theta": theta},
-            key=f"stop:{self.session_id}:{moving.key}:{moving.attempt}",
+            {"attempt": attempt, "theta": theta},
+            key=f"stop:{self.session_id}:{job.key}:{attempt}",
         )
-        moving.stopped_attempt = moving.attempt
+        job.stopped_attempt = attempt
         self._changed("stopped" if theta is None else f"stopped at theta = {theta:.3f} rad")
 
     # -- retry and label --------------------------------------------------------------------------
