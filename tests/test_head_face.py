@@ -460,3 +460,65 @@ def test_the_ridge_is_read_past_the_shadow_beside_the_nose(mannequin):
     got = axis_cues(pts, shadowed, vp, nose_template(cell), template_tip_row(cell), tip_row=cand.tip_row)
     assert got.cues["ridge"] > MIN_RIDGE
     assert abs(got.cues["ridge"] - cand.cues["ridge"]) < 0.003
+
+
+def test_a_candidate_without_a_template_window_has_no_evidence_either_way(mannequin, monkeypatch):
+    """Where no template window fits, ``ncc`` and ``relief`` are the tuning population's means
+    (NO_WINDOW_*), not 0: 0 is a window that matched nothing."""
+    scene = render_scene(mannequin, yaw_deg=5.0, seed=3)
+    f = scene.frame
+    pc = cloud_from_points(f.points, viewpoint=f.viewpoint)
+    head = pc.points[segment_head(pc.points, pc.viewpoint).head_index]
+    monkeypatch.setattr(face_mod, "_ncc_at", lambda *a, **k: -1.0)
+    for c in face_candidates(head, pc.viewpoint):
+        assert c.cues["ncc"] == face_mod.NO_WINDOW_NCC and c.cues["relief"] == face_mod.NO_WINDOW_RELIEF
+
+
+# Two candidates of turned-away Kinect v2 heads (the reported population's rm07, placement 10; the
+# fresh population's rm13, placement 11): an ear whose window matched the template at 0.03-0.08,
+# with a high ridge. With "no window" coded as an NCC of 0 the model had scored them 0.99.
+AWAY_EARS = [
+    dict(measure=0.173, prominence=-0.001, ridge=0.041, nasion=0.006, chin=0.0, eyes=-0.001,
+         tip_depth=0.111, ncc=0.034, relief=-0.011, angle=0.444),
+    dict(measure=0.141, prominence=-0.002, ridge=0.039, nasion=0.004, chin=0.0, eyes=-0.003,
+         tip_depth=0.111, ncc=0.079, relief=-0.004, angle=0.49),
+]  # fmt: skip
+
+
+def test_a_window_that_matches_nothing_is_evidence_against_a_face():
+    m = default_face_model()
+    for ear in AWAY_EARS:
+        x = np.array([[ear[c] for c in CUES]])
+        unknown = np.array(
+            [[{**ear, "ncc": face_mod.NO_WINDOW_NCC, "relief": face_mod.NO_WINDOW_RELIEF}[c] for c in CUES]]
+        )
+        assert m.confidence(m.logit(x))[0] < m.min_confidence
+        assert m.logit(x)[0] < m.logit(unknown)[0]
+
+
+def test_the_model_scores_cues_clipped_to_the_range_it_was_fitted_on():
+    """fit_face_model clips each cue to its CLIP_QUANTILE quantiles (np.quantile, computed here
+    again); the model clips what it scores the same way, so that a cue far beyond the data scores
+    as the data's edge does; the bounds survive the JSON round trip; without them nothing is
+    clipped."""
+    from knitcap.head.face import FaceModel
+    from knitcap.studies.head_fit.calibrate import CLIP_QUANTILE, fit_face_model
+
+    rng = np.random.default_rng(4)
+    rows = []
+    for k in range(400):
+        right = bool(k % 3 == 0)
+        cues = {c: float(rng.normal(0.5 if right else 0.0, 1.0)) for c in CUES}
+        rows.append({"subject": f"h{k // 8}", "sensor": "kinect1", "placement": k % 8, "away": False,
+                     "yaw_deg": 0.0, "right": right, "paper_ncc": 0.0, **cues})  # fmt: skip
+    m = fit_face_model(rows)
+    x = np.array([[r[c] for c in CUES] for r in rows])
+    np.testing.assert_allclose(m.clip_low, np.quantile(x, CLIP_QUANTILE, axis=0))
+    np.testing.assert_allclose(m.clip_high, np.quantile(x, 1 - CLIP_QUANTILE, axis=0))
+    far = x[:5] + 1e3 * np.sign(rng.normal(size=(5, len(CUES))))
+    np.testing.assert_allclose(m.logit(far), m.logit(np.clip(far, m.clip_low, m.clip_high)))
+    back = FaceModel.from_dict(m.to_dict())
+    np.testing.assert_array_equal(back.logit(far), m.logit(far))
+    bare = dataclasses.replace(m, clip_low=None, clip_high=None)
+    assert not np.allclose(bare.logit(far), m.logit(far))
+    assert m.meta["clip_quantile"] == CLIP_QUANTILE

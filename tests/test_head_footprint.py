@@ -14,7 +14,7 @@ from hypothesis import strategies as st
 from knitcap.errors import KnitcapError
 from knitcap.geometry.ellipsoid import Ellipsoid
 from knitcap.head.camera import DepthIntrinsics, pixel_rays
-from knitcap.head.footprint import flying_pixel_mask, footprint_weights, point_normals
+from knitcap.head.footprint import VEIL_DEG, flying_pixel_mask, footprint_weights, point_normals, veil_mask
 from knitcap.head.refine import mean_squared_distance, refine_ellipsoid
 
 
@@ -162,6 +162,95 @@ def test_the_tof_models_mixed_pixels_are_found_and_nothing_else():
     between = changed & (np.abs(mixed - 1.0) > 0.1) & (np.abs(mixed - 2.0) > 0.1)
     assert np.isfinite(rng_img).all()
     assert got[between].mean() > 0.8
+
+
+def _brute_force_veil(img: np.ndarray, vp: np.ndarray, deg: float) -> np.ndarray:
+    """Per pixel, by loops and angles: is one of its 8 neighbours within ``deg`` of its viewing
+    ray, on the camera's side?"""
+    h, w, _ = img.shape
+    out = np.zeros((h, w), bool)
+    for i in range(h):
+        for j in range(w):
+            p = img[i, j]
+            if not np.all(np.isfinite(p)):
+                continue
+            ray = (p - vp) / np.linalg.norm(p - vp)
+            for di in (-1, 0, 1):
+                for dj in (-1, 0, 1):
+                    a, b = i + di, j + dj
+                    if (di, dj) == (0, 0) or not (0 <= a < h and 0 <= b < w):
+                        continue
+                    q = img[a, b]
+                    if not np.all(np.isfinite(q)) or np.linalg.norm(q - p) == 0:
+                        continue
+                    seg = (q - p) / np.linalg.norm(q - p)
+                    angle = math.degrees(math.acos(np.clip(-seg @ ray, -1.0, 1.0)))  # from -ray
+                    out[i, j] |= angle < deg
+    return out
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 10**6), deg=st.floats(2.0, 30.0), holes=st.floats(0.0, 0.4))
+def test_veil_mask_against_brute_force_angles(seed, deg, holes):
+    g = np.random.default_rng(seed)
+    shape = (int(g.integers(3, 12)), int(g.integers(3, 12)))
+    h, w = shape
+    intr = DepthIntrinsics(width=w, height=h, cx=w / 2, cy=h / 2, fx=20.0, fy=20.0)
+    ranges = np.where(g.uniform(size=shape) < 0.3, g.uniform(0.8, 1.2, shape), 1.0)  # jumps
+    vp = np.array([0.2, -0.1, 0.3])
+    img = (vp + pixel_rays(intr) * ranges.reshape(-1, 1)).reshape(*shape, 3)
+    img[g.uniform(size=shape) < holes] = np.nan
+    pix = np.flatnonzero(np.isfinite(img[..., 0]))
+    pts = img.reshape(-1, 3)[pix]
+    got = veil_mask(pts, pix, shape, vp, max_angle_deg=deg)
+    want = _brute_force_veil(img, vp, deg).flat[pix]
+    assert np.array_equal(got, want)
+    subset = np.flatnonzero(g.uniform(size=len(pix)) < 0.3)  # judged against all their neighbours
+    assert np.array_equal(veil_mask(pts, pix, shape, vp, max_angle_deg=deg, subset=subset), want[subset])
+
+
+@pytest.mark.parametrize("incidence", [0.0, 45.0, 70.0, 80.0, 85.0, 88.0])
+def test_a_plane_is_a_veil_only_past_90_degrees_less_the_veil_angle(incidence):
+    """A plane 1 m away turned about the vertical axis by ``incidence`` (at the image's centre):
+    its points are veils where the local incidence exceeds 90 - VEIL_DEG degrees, never before."""
+    intr = DepthIntrinsics(width=64, height=48, cx=31.5, cy=23.5, fx=60.0, fy=60.0)
+    rays = pixel_rays(intr)
+    a = math.radians(incidence)
+    normal = np.array([math.sin(a), 0.0, -math.cos(a)])  # the camera looks along +z
+    t = (np.array([0.0, 0.0, 1.0]) @ normal) / (rays @ normal)
+    pts = rays * t[:, None]
+    local = np.degrees(np.arccos(np.abs(rays @ normal) / np.linalg.norm(rays, axis=1)))
+    ok = (t > 0) & (local < 89.5)
+    pix = np.flatnonzero(ok)
+    got = veil_mask(pts[ok], pix, (48, 64), np.zeros(3))
+    assert not np.any(got & (local[ok] < 90.0 - VEIL_DEG - 1.0))
+    assert np.all(got[local[ok] > 90.0 - VEIL_DEG + 1.0])
+
+
+def test_the_tof_models_mixed_pixels_in_front_of_the_far_surface_are_veils():
+    """A disc 1 m away before a wall at 1.2 m, mixed by the time-of-flight model: the disc's own
+    pixels, the real edge included, are all kept; most of the wall's pixels mixed to more than 5 mm
+    in front of it and 40 mm behind the disc are found; nothing else but the wall's pixels beside
+    the edge."""
+    from knitcap.head.sensors import flying_pixels
+
+    v, u = np.mgrid[0:120, 0:160]
+    disc = (u - 80.0) ** 2 + (v - 60.0) ** 2 < 40.0**2
+    z = np.where(disc, 1.0, 1.2)
+    mixed = flying_pixels(z, np.random.default_rng(5))
+    changed = np.abs(mixed - z) > 1e-12
+    intr = DepthIntrinsics(width=160, height=120, cx=79.5, cy=59.5)
+    pts = pixel_rays(intr) * mixed.reshape(-1, 1)
+    got = veil_mask(pts, np.arange(z.size), z.shape, np.zeros(3)).reshape(z.shape)
+    assert not np.any(got & disc & ~changed)  # the near end of every jump stays
+    pulled = changed & ~disc & (1.2 - mixed > 0.005) & (mixed - 1.0 > 0.04)
+    # most of the wall's pixels mixed well in front of it (78 % of 253 on this seed: the rest have
+    # a disc neighbour the model pushed back towards the wall, so the jump to it is no veil)
+    assert pulled.sum() > 100 and got[pulled].mean() > 0.7
+    # what else goes is the wall's band beside the disc's edge (a shadow filter's far side)
+    from scipy.ndimage import distance_transform_edt
+
+    assert distance_transform_edt(~disc)[got & ~disc].max() <= 3.0  # the mixed band and its far side
 
 
 def test_weighted_mean_is_the_mean_over_repeated_points():

@@ -30,6 +30,13 @@ judged by the cues the geometry gives (:func:`axis_cues`):
 * ``angle``: the prior that the face is toward the camera within about +-60 degrees (§VII-A's
   set-up), as (angle / 60 degrees)^2.
 
+Where no template window fits (fewer than 60 % of its cells have a reading), ``ncc`` and
+``relief`` are :data:`NO_WINDOW_NCC` and :data:`NO_WINDOW_RELIEF`, about the mean of those that
+have one on the tuning population: standardised about zero, no evidence either way. (They were 0,
+and the model could not tell "no window" from "a window and no match": it had to allow a face
+with an NCC of 0, and scored a turned-away head's ear whose window matched at 0.03-0.08 a face at
+0.99.)
+
 A logistic model over these cues, their squares and pairwise products (weights in
 ``face_model.json``, fitted by ``knitcap study head-fit --calibrate`` on a labelled tuning
 population: a candidate is right when its nose tip is within 15 mm and its direction within 10
@@ -121,6 +128,10 @@ TIP_FORWARD_MARGIN = 0.003
 #: Kinect v1 leaves the cells 21 mm either side of a nose tip empty in its shadow on some frames of a
 #: head turned by 30 degrees, and the ridge was then "no nose" and the face refused.
 SIDE_REACH = 3
+#: ``ncc`` and ``relief`` of a candidate whose template window has too few readings (module
+#: docstring): the means over the tuning population's candidates with a window, 0.605 and 0.047.
+NO_WINDOW_NCC = 0.6
+NO_WINDOW_RELIEF = 0.05
 #: A face found further than this from the camera is a head turned away (degrees).
 MAX_FACE_ANGLE_DEG = 80.0
 #: A candidate whose tip stands no higher than this (m) above the surface 21 mm either side (the
@@ -331,8 +342,8 @@ def axis_cues(
         "chin": float(np.clip(chin, -0.03, 0.03)),
         "eyes": float(np.clip(eyes, -0.02, 0.02)),
         "tip_depth": ((tip - top_row) * cell - TIP_DEPTH[0]) ** 2 / TIP_DEPTH[1] ** 2,
-        "ncc": ncc_tip if ncc_tip > -1.0 else 0.0,  # no template window fits: no evidence either way
-        "relief": relief if relief > -1.0 else 0.0,
+        "ncc": ncc_tip if ncc_tip > -1.0 else NO_WINDOW_NCC,  # no window fits: no evidence either way
+        "relief": relief if relief > -1.0 else NO_WINDOW_RELIEF,
         "angle": (angle / PRIOR_HALF_WIDTH_DEG) ** 2,
     }
     try:
@@ -439,11 +450,20 @@ class FaceModel:
     quadratic: bool = True
     expanded_mean: FloatArray | None = None
     expanded_scale: FloatArray | None = None
+    clip_low: FloatArray | None = None
+    clip_high: FloatArray | None = None
 
     def features(self, x: ArrayLike) -> FloatArray:
-        """The model's inputs: the standardised cues, and with ``quadratic`` their squares and
-        pairwise products (standardised again), so that the score can weigh cues jointly."""
-        z = (np.atleast_2d(np.asarray(x, float)) - self.mean) / self.scale
+        """The model's inputs: the cues clipped to the range the model was fitted on
+        (``clip_low``, ``clip_high``: a quadratic score extrapolates without bound beyond it, and
+        had scored a turned-away head's neck 1.00 for a tip 28 cm under the crown; the fit's
+        quantiles, :data:`knitcap.studies.head_fit.calibrate.CLIP_QUANTILE`), standardised,
+        and with ``quadratic`` their squares and pairwise products (standardised again), so that the
+        score can weigh cues jointly."""
+        x = np.atleast_2d(np.asarray(x, float))
+        if self.clip_low is not None and self.clip_high is not None:
+            x = np.clip(x, self.clip_low, self.clip_high)
+        z = (x - self.mean) / self.scale
         if not self.quadratic:
             return z
         q = quadratic_features(z)
@@ -469,6 +489,8 @@ class FaceModel:
             "quadratic": self.quadratic,
             "expanded_mean": None if self.expanded_mean is None else self.expanded_mean.tolist(),
             "expanded_scale": None if self.expanded_scale is None else self.expanded_scale.tolist(),
+            "clip_low": None if self.clip_low is None else self.clip_low.tolist(),
+            "clip_high": None if self.clip_high is None else self.clip_high.tolist(),
             "meta": self.meta,
         }
 
@@ -489,6 +511,8 @@ class FaceModel:
             expanded_scale=None
             if d.get("expanded_scale") is None
             else np.asarray(d["expanded_scale"], float),
+            clip_low=None if d.get("clip_low") is None else np.asarray(d["clip_low"], float),
+            clip_high=None if d.get("clip_high") is None else np.asarray(d["clip_high"], float),
         )
 
 

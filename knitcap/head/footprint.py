@@ -25,6 +25,23 @@ the points whose range lies more than :data:`FLYING_JUMP` from both the nearest 
 range of their 3 x 3 neighbourhood: a real rim pixel is at one end of its window, a mixed one in
 the middle.
 
+The face search (:func:`knitcap.head.face.find_face`) is hurt by what a depth jump leaves on its
+far side: on a Kinect v2 frame of a scanned face the nose template's match on the right axis fell
+from 0.9 (the same frames rendered without mixed pixels) to 0.3-0.7, and the face was refused. The
+range image holds the largest range towards the viewer of each cell, so whatever lies between the
+nose and the lip or cheek behind it (mixed pixels, and the far side of the jump) fills the fall the
+template expects below and beside the tip. :func:`veil_mask` leaves those points out the way a laser
+scanner's *veil* (shadow) filter does (ROS ``laser_filters``' ScanShadowsFilter, PCL's
+``ShadowPoints``): a point goes when the segment to one of its 8 neighbours in the image runs within
+:data:`VEIL_DEG` of its own viewing ray towards the camera, i.e. it is the far end of a jump more
+than 19 times the pixels' spacing deep, which no surface the sensors measure could make (their
+incidence limit is 75-80 degrees; a surface seen at 87 degrees would be needed). The near end, the
+real edge of the nose or of the head, is kept. The face search runs on the head's points without
+them (:func:`knitcap.head.pipeline.face_search_points`). The angle was chosen on the tuning
+population (docs/results/head-fit-population.md, "The veils"): cross-validated by head, faces
+refused / wrong / turned-away heads accepted went 28 / 7 / 8 -> 26 / 7 / 8 (two folds) and
+27 / 7 / 6 -> 25 / 7 / 3 (five), where 5 and 8 degrees did worse on one of the two.
+
 Both were chosen on the tuning population (docs/results/head-fit-population.md, "The points'
 footprints"): median ratio kinect1 / kinect2 / d435 1.152 / 1.118 / 1.168 unweighted, 1.116 /
 1.141 / 1.152 with the weights alone (bounded at 80 degrees), 1.127 / 1.118 / 1.141 with the
@@ -47,6 +64,9 @@ FloatArray = NDArray[np.float64]
 MAX_INCIDENCE_DEG = 75.0
 #: A point whose range lies this far (m) from both ends of its 3 x 3 window's ranges is a flying pixel.
 FLYING_JUMP = 0.015
+#: A point whose image neighbour lies within this angle (degrees) of its viewing ray, towards the
+#: camera, is the far end of a veil (:func:`veil_mask`; chosen on the tuning population).
+VEIL_DEG = 3.0
 #: Neighbours of a point whose principal axes give its normal.
 NORMAL_NEIGHBOURS = 16
 
@@ -123,3 +143,46 @@ def flying_pixel_mask(
     qflat = (row[query] - r0) * crop[1] + (col[query] - c0)
     q_rng = near.flat[qflat]
     return ((q_rng - lo.flat[qflat]) > jump) & ((hi.flat[qflat] - q_rng) > jump)
+
+
+def veil_mask(
+    points: ArrayLike,
+    pixels: ArrayLike,
+    shape: tuple[int, int],
+    viewpoint: ArrayLike,
+    max_angle_deg: float = VEIL_DEG,
+    subset: ArrayLike | None = None,
+) -> NDArray[np.bool_]:
+    """True for each of ``points`` (n, 3; at flat ``pixels`` of an image of ``shape``) that is the
+    far end of a veil: the segment from it to one of its 8 image neighbours with a reading lies
+    within ``max_angle_deg`` of its viewing ray from ``viewpoint`` and ends nearer the camera
+    (module docstring). With ``subset`` (indices into ``points``), only those points are judged,
+    against all their neighbours (the work is done in their bounding box): a mask of ``len(subset)``."""
+    p = np.asarray(points, float)
+    pix = np.asarray(pixels, np.int64)
+    query = np.arange(len(p)) if subset is None else np.asarray(subset, np.int64)
+    if len(query) == 0:
+        return np.zeros(0, bool)
+    row, col = np.divmod(pix, shape[1])
+    r0, r1 = max(int(row[query].min()) - 1, 0), min(int(row[query].max()) + 2, shape[0])
+    c0, c1 = max(int(col[query].min()) - 1, 0), min(int(col[query].max()) + 2, shape[1])
+    box = (row >= r0) & (row < r1) & (col >= c0) & (col < c1)
+    img = np.full((r1 - r0 + 2, c1 - c0 + 2, 3), np.nan)  # one empty cell around the box
+    img[row[box] - r0 + 1, col[box] - c0 + 1] = p[box]
+    qr, qc = row[query] - r0 + 1, col[query] - c0 + 1
+    q = p[query]
+    ray = q - np.asarray(viewpoint, float)
+    ray /= np.maximum(np.linalg.norm(ray, axis=1), 1e-12)[:, None]
+    cos_max = math.cos(math.radians(max_angle_deg))
+    out = np.zeros(len(query), bool)
+    for dr in (-1, 0, 1):
+        for dc in (-1, 0, 1):
+            if dr == 0 and dc == 0:
+                continue
+            seg = img[qr + dr, qc + dc] - q
+            along = np.einsum("ij,ij->i", seg, ray)
+            length = np.linalg.norm(seg, axis=1)
+            with np.errstate(invalid="ignore"):
+                veil = (along < -cos_max * length) & (length > 0)
+            out |= veil  # NaN (no reading) compares False
+    return out

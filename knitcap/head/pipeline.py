@@ -27,7 +27,14 @@ from knitcap.geometry.ellipsoid import Ellipsoid
 from knitcap.head.cloud_io import PointCloud, cloud_from_points
 from knitcap.head.face import find_face
 from knitcap.head.fit_defaults import GENERATIONS, MAX_POINTS
-from knitcap.head.footprint import FLYING_JUMP, MAX_INCIDENCE_DEG, flying_pixel_mask, footprint_weights
+from knitcap.head.footprint import (
+    FLYING_JUMP,
+    MAX_INCIDENCE_DEG,
+    VEIL_DEG,
+    flying_pixel_mask,
+    footprint_weights,
+    veil_mask,
+)
 from knitcap.head.heuristics import initial_ellipsoid
 from knitcap.head.model import HeadModel
 from knitcap.head.no_return import no_return_rays
@@ -46,6 +53,25 @@ def upper_head_mask(points: ArrayLike, ellipsoid: Ellipsoid) -> np.ndarray:
 
 def _subsample(n: int, k: int, rng: np.random.Generator) -> np.ndarray:
     return np.arange(n) if n <= k else np.sort(rng.choice(n, size=k, replace=False))
+
+
+def face_search_points(
+    pc: PointCloud, head_index: ArrayLike, viewpoint: ArrayLike | None, veil_deg: float | None = VEIL_DEG
+) -> tuple[np.ndarray, int]:
+    """The head's points (``head_index`` into ``pc.points``) the face search runs on, and how many
+    were left out: without the far ends of veils (:func:`knitcap.head.footprint.veil_mask`, at
+    ``veil_deg``) where the cloud is organised and ``viewpoint`` (the camera, fitting frame) is
+    known, unless that would leave fewer than half of them; all of them otherwise (``veil_deg``
+    None included)."""
+    idx = np.asarray(head_index, np.int64)
+    head = pc.points[idx]
+    if veil_deg is None or viewpoint is None or pc.pixels is None or pc.image_shape is None:
+        return head, 0
+    veil = veil_mask(pc.points, pc.pixels, pc.image_shape, viewpoint, max_angle_deg=veil_deg, subset=idx)
+    n = int(np.count_nonzero(veil))
+    if 2 * n > len(idx):
+        return head, 0
+    return head[~veil], n
 
 
 def fit_head(
@@ -69,6 +95,7 @@ def fit_head(
     footprint: bool = True,
     max_incidence_deg: float = MAX_INCIDENCE_DEG,
     flying_jump: float | None = FLYING_JUMP,
+    veil_deg: float | None = VEIL_DEG,
 ) -> HeadModel:
     """Fit the head ellipsoid to one depth cloud (paper §III). ``cloud`` is a :class:`PointCloud`
     or an (n x 3 / H x W x 3) array in metres with +z up; ``viewpoint`` overrides the cloud's
@@ -89,6 +116,8 @@ def fit_head(
     by ``max_incidence_deg``) and leave out the flying pixels of an organised cloud (a range more
     than ``flying_jump`` m from both ends of its 3 x 3 window's; None: kept)
     (:mod:`knitcap.head.footprint`; on by default, needs the camera's position).
+    ``veil_deg``: the face search leaves out the far ends of veils, the neighbours of a depth jump
+    within that angle of the viewing ray (:func:`face_search_points`; None: every head point).
     The silhouette and the outline need the camera's position: without a known
     viewpoint neither is used."""
     t_start = time.perf_counter()
@@ -96,6 +125,8 @@ def fit_head(
         raise KnitcapError(f"the largest incidence must be in (0, 90) degrees, got {max_incidence_deg}")
     if flying_jump is not None and not (math.isfinite(flying_jump) and flying_jump > 0):
         raise KnitcapError(f"the flying-pixel jump must be finite and > 0 (m), got {flying_jump}")
+    if veil_deg is not None and not (math.isfinite(veil_deg) and 0.0 < veil_deg < 90.0):
+        raise KnitcapError(f"the veil angle must be in (0, 90) degrees, got {veil_deg}")
     pc = cloud if isinstance(cloud, PointCloud) else cloud_from_points(cloud)
     vp = pc.viewpoint if viewpoint is None else np.asarray(viewpoint, float)
     pts = pc.points
@@ -110,7 +141,8 @@ def fit_head(
     toward = None if face_toward is None else pc.cloud2fit @ np.asarray(face_toward, float).reshape(3)
     # no camera position known: search every direction, and do not judge how the face is turned
     known = viewpoint is not None or pc.viewpoint_known
-    face = find_face(head, vp if known else None, face_toward=toward)
+    face_pts, n_veil = face_search_points(pc, seg.head_index, vp if known else None, veil_deg)
+    face = find_face(face_pts, vp if known else None, face_toward=toward)
     sym = face.symmetry
     timings["symmetry"] = time.perf_counter() - t
 
@@ -185,6 +217,7 @@ def fit_head(
             "n_upper_head_points": len(upper),
             "n_objective_points": len(sub),
             "n_flying_pixels": len(upper) - len(pool),
+            "n_veil_points": n_veil,
             "footprint_weights": sub_w is not None,
             "max_incidence_deg": float(max_incidence_deg) if sub_w is not None else None,
             "generations": int(generations),

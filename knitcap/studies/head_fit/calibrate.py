@@ -85,12 +85,30 @@ def choose_threshold(face_conf: FloatArray, away_conf: FloatArray) -> float:
     return best
 
 
+#: The face model's cues are clipped to these quantiles of the calibration's candidates (each
+#: cue's 2.5 % and 97.5 %): beyond the data a quadratic score is unbounded, and a turned-away
+#: head's neck (the tip 28 cm under the crown, ``tip_depth`` 24) had scored 1.00.
+CLIP_QUANTILE = 0.025
+#: The L2 penalty of the face model's logistic fit (on its 65 standardised features).
+FACE_L2 = 3.0
+
+
 def fit_face_model(
-    rows: list[dict[str, Any]], *, l2: float = 1.0, quadratic: bool = True, meta: dict[str, Any] | None = None
+    rows: list[dict[str, Any]],
+    *,
+    l2: float = FACE_L2,
+    quadratic: bool = True,
+    meta: dict[str, Any] | None = None,
+    clip_quantile: float | None = CLIP_QUANTILE,
 ) -> FaceModel:
     """The face model from candidate rows (:func:`.trials.face_candidate_rows`): logistic on the
-    standardised cues, with ``quadratic`` also on their squares and pairwise products."""
+    standardised cues, clipped to their ``clip_quantile`` and 1 - ``clip_quantile`` quantiles
+    (None: not clipped), with ``quadratic`` also on their squares and pairwise products."""
     x = np.array([[r[c] for c in CUES] for r in rows], float)
+    lo = hi = None
+    if clip_quantile is not None:
+        lo, hi = np.quantile(x, clip_quantile, axis=0), np.quantile(x, 1.0 - clip_quantile, axis=0)
+        x = np.clip(x, lo, hi)
     y = np.array([1.0 if r["right"] else 0.0 for r in rows])
     mean, scale = x.mean(axis=0), x.std(axis=0)
     scale = np.where(scale > 1e-12, scale, 1.0)
@@ -136,8 +154,11 @@ def fit_face_model(
         tuning_faces_refused=int(np.sum(conf[face_sel] < t)),
         tuning_away_accepted=int(np.sum((conf[away_a] >= t) & ~by_angle[away_a])),
         l2=l2,
+        clip_quantile=clip_quantile,
     )
-    return FaceModel(mean, scale, w, b, (float(pw[0]), float(pb)), float(t), info, quadratic, e_mean, e_scale)
+    return FaceModel(
+        mean, scale, w, b, (float(pw[0]), float(pb)), float(t), info, quadratic, e_mean, e_scale, lo, hi
+    )
 
 
 def decide_frames(model: FaceModel, rows: list[dict[str, Any]]) -> dict[str, int]:
@@ -182,7 +203,7 @@ def decide_frames(model: FaceModel, rows: list[dict[str, Any]]) -> dict[str, int
 
 
 def cross_validate(
-    rows: list[dict[str, Any]], *, folds: int = 2, l2: float = 1.0, quadratic: bool = True
+    rows: list[dict[str, Any]], *, folds: int = 2, l2: float = FACE_L2, quadratic: bool = True
 ) -> dict[str, int]:
     """Fit the model on the heads of all folds but one and decide the frames of the one left out
     (:func:`decide_frames`), for every fold; heads are dealt to folds in their sorted order

@@ -145,6 +145,7 @@ def face_candidate_rows(
     the truth (never for a head turned away)."""
     from knitcap.head.cloud_io import cloud_from_points
     from knitcap.head.face import face_candidates
+    from knitcap.head.pipeline import face_search_points
     from knitcap.head.segment import segment_head
     from knitcap.head.symmetry import nose_on_axis
 
@@ -153,14 +154,15 @@ def face_candidate_rows(
     pc = cloud_from_points(pts[0], viewpoint=f.viewpoint)
     try:
         seg = segment_head(pc.points, pc.viewpoint)
-        cands = face_candidates(pc.points[seg.head_index], pc.viewpoint)
+        face_pts = face_search_points(pc, seg.head_index, pc.viewpoint)[0]  # as fit_head's face search
+        cands = face_candidates(face_pts, pc.viewpoint)
     except KnitcapError:
         return []
     rows = []
     for k, c in enumerate(cands):
         nose_err = 1000 * float(np.linalg.norm(c.nose_tip - nose_true))
         try:  # the nose the paper's path takes on this axis (its best template row)
-            paper_nose = nose_on_axis(pc.points[seg.head_index], c.axis, c.paper_row)
+            paper_nose = nose_on_axis(face_pts, c.axis, c.paper_row)
             paper_err = 1000 * float(np.linalg.norm(paper_nose - nose_true))
         except KnitcapError:
             paper_err = math.nan
