@@ -188,16 +188,19 @@ def test_the_fit_uses_the_outline_of_organised_and_unorganised_clouds():
     from knitcap.head.scene import render_scene
 
     f = render_scene(mannequin_mesh(table=True), head_position=(0.03, 0.02, 0.0), yaw_deg=8.0, seed=5).frame
-    organised = fit_head(cloud_from_points(f.points, viewpoint=f.viewpoint), generations=12)
+    # the default budget: at 12 generations the search has not settled, and the 0.09 mm by which
+    # the organised cloud's face search (its veils left out) moves the nose tip moved b by 4 mm
+    organised = fit_head(cloud_from_points(f.points, viewpoint=f.viewpoint))
     flat = f.points.reshape(-1, 3)
     flat = flat[np.all(np.isfinite(flat), axis=1)]
-    loose = fit_head(cloud_from_points(flat, viewpoint=f.viewpoint), generations=12)
+    loose = fit_head(cloud_from_points(flat, viewpoint=f.viewpoint))
     off = fit_head(cloud_from_points(f.points, viewpoint=f.viewpoint), generations=12, outline=False)
     assert organised.extra["fit"]["outline_rays"] > 100
     assert loose.extra["fit"]["outline_rays"] > 100
     assert off.extra["fit"]["outline_rays"] == 0
-    assert abs(organised.ellipsoid.b - loose.ellipsoid.b) < 0.002  # measured: 0.06 mm
-    assert abs(organised.ellipsoid.a - loose.ellipsoid.a) < 0.002
+    assert abs(organised.ellipsoid.b - loose.ellipsoid.b) < 0.002  # measured: 0.7 mm
+    # 1.5 mm: the organised cloud's flying-pixel mask (without it and the veils, 0.1 mm)
+    assert abs(organised.ellipsoid.a - loose.ellipsoid.a) < 0.0025
 
 
 def test_without_a_viewpoint_no_rays_from_the_camera_are_used(tmp_path, capsys):
