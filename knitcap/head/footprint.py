@@ -106,6 +106,18 @@ def footprint_weights(
     return w / w.mean()
 
 
+def _window_box(
+    pixels: NDArray[np.int64], shape: tuple[int, int], query: NDArray[np.int64]
+) -> tuple[NDArray[np.int64], NDArray[np.int64], tuple[int, int, int, int], NDArray[np.bool_]]:
+    """Rows and columns of ``pixels`` (flat, in an image of ``shape``), the bounding box of the
+    ``query`` points' pixels grown by one pixel (r0, r1, c0, c1; end exclusive, inside the image)
+    and which pixels lie in it: the 3 x 3 windows of the query points are inside the box."""
+    row, col = np.divmod(pixels, shape[1])
+    r0, r1 = max(int(row[query].min()) - 1, 0), min(int(row[query].max()) + 2, shape[0])
+    c0, c1 = max(int(col[query].min()) - 1, 0), min(int(col[query].max()) + 2, shape[1])
+    return row, col, (r0, r1, c0, c1), (row >= r0) & (row < r1) & (col >= c0) & (col < c1)
+
+
 def flying_pixel_mask(
     points: ArrayLike,
     pixels: ArrayLike,
@@ -126,10 +138,7 @@ def flying_pixel_mask(
     query = np.arange(len(p)) if subset is None else np.asarray(subset, np.int64)
     if len(query) == 0:
         return np.zeros(0, bool)
-    row, col = np.divmod(pix, shape[1])
-    r0, r1 = max(int(row[query].min()) - 1, 0), min(int(row[query].max()) + 2, shape[0])
-    c0, c1 = max(int(col[query].min()) - 1, 0), min(int(col[query].max()) + 2, shape[1])
-    box = (row >= r0) & (row < r1) & (col >= c0) & (col < c1)
+    row, col, (r0, r1, c0, c1), box = _window_box(pix, shape, query)
     crop = (r1 - r0, c1 - c0)
     flat = (row[box] - r0) * crop[1] + (col[box] - c0)
     rng_ = np.linalg.norm(p[box] - np.asarray(viewpoint, float), axis=1)
@@ -163,10 +172,7 @@ def veil_mask(
     query = np.arange(len(p)) if subset is None else np.asarray(subset, np.int64)
     if len(query) == 0:
         return np.zeros(0, bool)
-    row, col = np.divmod(pix, shape[1])
-    r0, r1 = max(int(row[query].min()) - 1, 0), min(int(row[query].max()) + 2, shape[0])
-    c0, c1 = max(int(col[query].min()) - 1, 0), min(int(col[query].max()) + 2, shape[1])
-    box = (row >= r0) & (row < r1) & (col >= c0) & (col < c1)
+    row, col, (r0, r1, c0, c1), box = _window_box(pix, shape, query)
     img = np.full((r1 - r0 + 2, c1 - c0 + 2, 3), np.nan)  # one empty cell around the box
     img[row[box] - r0 + 1, col[box] - c0 + 1] = p[box]
     qr, qc = row[query] - r0 + 1, col[query] - c0 + 1
