@@ -106,16 +106,26 @@ def footprint_weights(
     return w / w.mean()
 
 
-def _window_box(
-    pixels: NDArray[np.int64], shape: tuple[int, int], query: NDArray[np.int64]
-) -> tuple[NDArray[np.int64], NDArray[np.int64], tuple[int, int, int, int], NDArray[np.bool_]]:
-    """Rows and columns of ``pixels`` (flat, in an image of ``shape``), the bounding box of the
-    ``query`` points' pixels grown by one pixel (r0, r1, c0, c1; end exclusive, inside the image)
-    and which pixels lie in it: the 3 x 3 windows of the query points are inside the box."""
-    row, col = np.divmod(pixels, shape[1])
+IntArray = NDArray[np.int64]
+_Judged = tuple[FloatArray, IntArray, IntArray, IntArray, tuple[int, int, int, int], NDArray[np.bool_]]
+
+
+def _judged(
+    points: ArrayLike, pixels: ArrayLike, shape: tuple[int, int], subset: ArrayLike | None
+) -> _Judged | None:
+    """What a 3 x 3-window mask works on: the points, the indices judged (``subset`` or all), the
+    pixels' rows and columns (flat ``pixels`` in an image of ``shape``), the judged pixels'
+    bounding box grown by one pixel (r0, r1, c0, c1; end exclusive, inside the image) and which
+    pixels lie in it (every judged window is inside); None when nothing is judged."""
+    p = np.asarray(points, float)
+    pix = np.asarray(pixels, np.int64)
+    query = np.arange(len(p)) if subset is None else np.asarray(subset, np.int64)
+    if len(query) == 0:
+        return None
+    row, col = np.divmod(pix, shape[1])
     r0, r1 = max(int(row[query].min()) - 1, 0), min(int(row[query].max()) + 2, shape[0])
     c0, c1 = max(int(col[query].min()) - 1, 0), min(int(col[query].max()) + 2, shape[1])
-    return row, col, (r0, r1, c0, c1), (row >= r0) & (row < r1) & (col >= c0) & (col < c1)
+    return p, query, row, col, (r0, r1, c0, c1), (row >= r0) & (row < r1) & (col >= c0) & (col < c1)
 
 
 def flying_pixel_mask(
@@ -133,12 +143,10 @@ def flying_pixel_mask(
     ``len(subset)``."""
     from scipy import ndimage
 
-    p = np.asarray(points, float)
-    pix = np.asarray(pixels, np.int64)
-    query = np.arange(len(p)) if subset is None else np.asarray(subset, np.int64)
-    if len(query) == 0:
+    judged = _judged(points, pixels, shape, subset)
+    if judged is None:
         return np.zeros(0, bool)
-    row, col, (r0, r1, c0, c1), box = _window_box(pix, shape, query)
+    p, query, row, col, (r0, r1, c0, c1), box = judged
     crop = (r1 - r0, c1 - c0)
     flat = (row[box] - r0) * crop[1] + (col[box] - c0)
     rng_ = np.linalg.norm(p[box] - np.asarray(viewpoint, float), axis=1)
@@ -167,12 +175,10 @@ def veil_mask(
     within ``max_angle_deg`` of its viewing ray from ``viewpoint`` and ends nearer the camera
     (module docstring). With ``subset`` (indices into ``points``), only those points are judged,
     against all their neighbours (the work is done in their bounding box): a mask of ``len(subset)``."""
-    p = np.asarray(points, float)
-    pix = np.asarray(pixels, np.int64)
-    query = np.arange(len(p)) if subset is None else np.asarray(subset, np.int64)
-    if len(query) == 0:
+    judged = _judged(points, pixels, shape, subset)
+    if judged is None:
         return np.zeros(0, bool)
-    row, col, (r0, r1, c0, c1), box = _window_box(pix, shape, query)
+    p, query, row, col, (r0, r1, c0, c1), box = judged
     img = np.full((r1 - r0 + 2, c1 - c0 + 2, 3), np.nan)  # one empty cell around the box
     img[row[box] - r0 + 1, col[box] - c0 + 1] = p[box]
     qr, qc = row[query] - r0 + 1, col[query] - c0 + 1
