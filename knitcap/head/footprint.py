@@ -38,7 +38,7 @@ than 19 times the pixels' spacing deep, which no surface the sensors measure cou
 incidence limit is 75-80 degrees; a surface seen at 87 degrees would be needed). The near end, the
 real edge of the nose or of the head, is kept. The face search runs on the head's points without
 them (:func:`knitcap.head.pipeline.face_search_points`). The angle was chosen on the tuning
-population (docs/results/head-fit-population.md, "The veils"): cross-validated by head, faces
+population (docs/head-model.md, "The face search without the veils"): cross-validated by head, faces
 refused / wrong / turned-away heads accepted went 28 / 7 / 8 -> 26 / 7 / 8 (two folds) and
 27 / 7 / 6 -> 25 / 7 / 3 (five), where 5 and 8 degrees did worse on one of the two.
 
