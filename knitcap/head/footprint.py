@@ -59,6 +59,7 @@ from numpy.typing import ArrayLike, NDArray
 from knitcap.geometry.ellipsoid import Ellipsoid
 
 FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
 
 #: The incidence (degrees) beyond which a point's weight stops growing: 1 / cos 75 deg = 3.86.
 MAX_INCIDENCE_DEG = 75.0
@@ -106,7 +107,6 @@ def footprint_weights(
     return w / w.mean()
 
 
-IntArray = NDArray[np.int64]
 _Judged = tuple[FloatArray, IntArray, IntArray, IntArray, tuple[int, int, int, int], NDArray[np.bool_]]
 
 
