@@ -306,6 +306,11 @@ def fit_head_cmd(
         f"over {fit['n_upper_head_points']} points "
         f"({fit['n_head_points']} head points; {fit['timings_s']['total']:.2f} s)"
     )
+    if face["method"] == "toward":
+        _warn(
+            f"the face was taken on the word of --face-toward: its confidence {face['confidence']:.2f} is "
+            "below the face model's threshold (is the nose in the data? check the fit with --figure)"
+        )
     if fit.get("outline_rays"):
         print(f"  outline     {fit['outline_rays']} rays graze the head (--back outline)")
     if fit.get("footprint_weights"):

@@ -70,7 +70,13 @@ refused only when the head is turned away (the face found is turned more than
 ``max_face_angle_deg`` from the camera, or the confidence that any candidate is a face is below
 ``min_confidence``: no face toward the camera) or when what was segmented is not a head (no
 mirror-symmetric shape at all). ``face_toward`` (a direction the user knows) replaces the camera
-in the prior and narrows the search to +-35 degrees around it; nothing is refused for its angle.
+in the prior and narrows the search to +-35 degrees around it; nothing is refused for its angle,
+nor for its confidence: the user's word that the face is there stands, and the best candidate with
+a nose is taken below the threshold too (``method`` ``"toward"``, its confidence reported). Without
+it, a face whose nose lies in a hole of the data is refused like a head turned away (the study's
+faces refused on the report population: on 8 of 14 the sensor had no reading within 2 cm of the
+true tip), and the refusal says both; with it, those 14 were fitted (docs/head-model.md). Only
+where no candidate about the given direction has a nose is the fit refused.
 """
 
 from __future__ import annotations
@@ -165,7 +171,8 @@ class FaceCandidate:
 @dataclass(frozen=True)
 class FaceResult:
     """The face found: the symmetry result the later steps use, the confidence, how it was chosen
-    (``"paper"``: the template's best match, confident; ``"evidence"``: the cue model's best),
+    (``"paper"``: the template's best match, confident; ``"evidence"``: the cue model's best;
+    ``"toward"``: the cue model's best about the user's ``face_toward``, below the threshold),
     the angle to the camera (or to ``face_toward``), every candidate with its confidence
     (``scores``) and the index of the one chosen."""
 
@@ -637,9 +644,15 @@ def find_face(
         fm,
     )
     if chosen < 0:
+        if face_toward is not None:
+            raise KnitcapError(
+                "no face in the given --face-toward direction: on no symmetry axis within 35 degrees of it "
+                "does anything stand out of the surface beside it like a nose (is the nose in the data?)"
+            )
         raise KnitcapError(
-            "no face toward the camera: the head is turned away (on no symmetry axis does anything stand "
-            "out of the surface beside it like a nose; if the face is visible, give --face-toward X,Y,Z)"
+            "no face toward the camera: the head is turned away or its nose is not in the data (on no "
+            "symmetry axis does anything stand out of the surface beside it like a nose; if the face is "
+            "visible, give --face-toward X,Y,Z)"
         )
     c = cands[chosen]
     confidence = float(conf[chosen])
@@ -650,11 +663,15 @@ def find_face(
         ref = np.asarray(viewpoint, float)
     angle = 0.0 if ref is None else face_angle_deg(c.axis.d, ref, p.mean(axis=0))
     if confidence < fm.min_confidence:
-        raise KnitcapError(
-            f"no face toward the camera: the head is turned away (the best face candidate has confidence "
-            f"{confidence:.2f} < {fm.min_confidence:.2f}, {angle:.0f} degrees from the camera; "
-            "if the face is visible, give --face-toward X,Y,Z)"
-        )
+        if face_toward is None:
+            raise KnitcapError(
+                f"no face toward the camera: the head is turned away or its face is not in the data (the "
+                f"best face candidate has confidence {confidence:.2f} < {fm.min_confidence:.2f}, "
+                f"{angle:.0f} degrees from the camera; if the face is visible, give --face-toward X,Y,Z)"
+            )
+        # the user's word that the face looks that way: the best candidate about it is taken below
+        # the threshold too (its confidence is reported)
+        method = "toward"
     if face_toward is None and viewpoint is not None and angle > max_face_angle_deg:
         raise KnitcapError(
             f"the head is turned away: its face looks {angle:.0f} degrees away from the camera "

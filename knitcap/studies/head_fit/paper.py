@@ -207,9 +207,11 @@ def run_trial(subject: HeadSubject, trial: int, yaw_deg: float, xy: tuple[float,
     f = scene.frame
     r, c = f.mesh2world[:3, :3], f.mesh2world[:3, 3]
     pc = cloud_from_points(f.points, viewpoint=f.viewpoint, source=f"{subject.name}#{trial}")
-    t0, c0 = time.perf_counter(), time.process_time()
+    # CPU time of the fit's own thread (it is single-threaded): the process's would also count the
+    # renderer's worker threads, which spin on for a while after the cast (about 0.1 s a frame)
+    t0, c0 = time.perf_counter(), time.thread_time()
     head = fit_head(pc, generations=generations, max_points=max_points, seed=seed + 1)
-    dt, dc = time.perf_counter() - t0, time.process_time() - c0
+    dt, dc = time.perf_counter() - t0, time.thread_time() - c0
     e = head.ellipsoid
     mesh_upper = subject.upper_vertices @ r.T + c
     rmsd_mesh = float(np.sqrt(np.mean(e.signed_distance(mesh_upper) ** 2)))

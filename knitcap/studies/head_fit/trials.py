@@ -102,14 +102,16 @@ def run_population_trial(
         "away": placement.away,
         "best_rmsd_mm": 1000 * subject.best_rmsd,
     }
-    c0 = time.process_time()
+    # the fit's own thread: the renderer's worker threads spin on for a while after a cast and
+    # would add about 0.1 s of another core to the process's CPU time (the fit is single-threaded)
+    c0 = time.thread_time()
     try:
         pc = cloud_from_points(fuse_frames(pts), viewpoint=f.viewpoint, source=subject.name)
         head = fit_head(pc, generations=generations, seed=placement.seed % 2**31 + 1, **(fit_options or {}))
     except KnitcapError as exc:
-        rec.update(refused=True, reason=str(exc), cpu_s=time.process_time() - c0)
+        rec.update(refused=True, reason=str(exc), cpu_s=time.thread_time() - c0)
         return rec
-    rec["cpu_s"] = time.process_time() - c0
+    rec["cpu_s"] = time.thread_time() - c0
     e = head.ellipsoid
     rmsd = float(np.sqrt(np.mean(e.signed_distance(upper) ** 2)))
     face = head.extra["face"]
