@@ -55,7 +55,10 @@ cloud there: that point is a noise maximum, and it lies above the tip on a noisy
 
 A candidate whose tip does not stand out of the surface 21 mm either side at all (``ridge`` <=
 :data:`MIN_RIDGE`: no nose, not even a skull's curve) is never the face, whatever the model scores:
-the quadratic model is fitted where faces are, and beyond them it can extrapolate.
+the quadratic model is fitted where faces are, and beyond them it can extrapolate. Nor is one whose
+symmetry plane lies along the head instead of across it (:data:`BREADTH_GATE_DEG` from the breadth
+axis of the top of the head, :func:`head_breadth_axis`): an ear or a cheek of a head seen from the
+side. Both are vetoes on top of the model and its threshold, which is set without them.
 
 Decision: the paper's choice (best NCC) stands where the paper is confident (NCC >= 0.83) and the
 evidence agrees that it is a face; otherwise the best-ranked candidate is taken. On the paper's
@@ -83,7 +86,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cache
 from pathlib import Path
 from typing import Any
@@ -148,6 +151,19 @@ MAX_FACE_ANGLE_DEG = 80.0
 #: population the back of a head seen by the time-of-flight camera (ridge -7 mm, template NCC
 #: -0.54, no prominence) scored 1.00.
 MIN_RIDGE = 0.0
+#: The head's breadth, seen from above (:func:`head_breadth_axis`): the face's symmetry plane is
+#: across the head's breadth, so a candidate whose plane's normal lies more than this (degrees)
+#: from the breadth axis of the top of the head is not the face, whatever the model scores. On the
+#: tuning population the breadth axis lay within 26 degrees of the true one on all 360 face frames
+#: and all 90 turned-away frames (median 2-6); the turned-away heads the model accepted (turned
+#: 98-136 degrees, an ear or a cheek taken for the nose) had their candidates 85-90 degrees off.
+BREADTH_GATE_DEG = 50.0
+#: The breadth is read off the head points within this (m) of the top of the head.
+BREADTH_TOP = 0.10
+#: A top whose horizontal section is rounder than this (short / long axis) has no breadth axis.
+BREADTH_MAX_SECTION = 0.92
+#: The top of the head is seen only from a camera at least this high above it (degrees).
+BREADTH_MIN_ELEVATION_DEG = 20.0
 
 
 @dataclass(frozen=True)
@@ -163,6 +179,9 @@ class FaceCandidate:
     #: how far forward the smoothed profile stands at the tip (m along the axis direction from the
     #: range image's centre; NaN without a reading): tip hypotheses of one axis are compared by it
     forward: float = math.nan
+    #: the angle (degrees, 0-90) between the symmetry plane's normal and the head's breadth axis
+    #: (:func:`head_breadth_axis`); NaN where the breadth is not known
+    breadth_deg: float = math.nan
 
     def vector(self) -> FloatArray:
         return np.array([self.cues[k] for k in CUES])
@@ -537,6 +556,57 @@ def default_face_model() -> FaceModel:
 
 
 # ---------------------------------------------------------------------------------------- find
+def head_breadth_axis(
+    points: ArrayLike, viewpoint: ArrayLike | None, *, top: float = BREADTH_TOP
+) -> float | None:
+    """The horizontal direction (radians, modulo pi) of the head's breadth, its short horizontal
+    axis, read off the head points (fitting frame, +z up) within ``top`` of the top of the head:
+    the algebraic least-squares quadric with a vertical axis, a x^2 + b y^2 + c z^2 + d xy + e x + f y
+    + g z + h = 0 (the unit coefficient vector of least squared residual, on centred and scaled
+    coordinates), whose horizontal section's short axis it returns. None where it cannot be told: no
+    camera known or one less than :data:`BREADTH_MIN_ELEVATION_DEG` above the top (the top is not
+    seen), too few points, a section that is not an ellipse, or one rounder than
+    :data:`BREADTH_MAX_SECTION`. A human head is 0.70-0.90 as broad as it is long (the cephalic
+    index); the face's symmetry plane lies across the breadth."""
+    if viewpoint is None:
+        return None
+    p = np.asarray(points, float)
+    p = p[np.all(np.isfinite(p), axis=1)]
+    if len(p) < 200:
+        return None
+    z_top = float(np.quantile(p[:, 2], 0.995))
+    cap = p[p[:, 2] > z_top - top]
+    if len(cap) < 200:
+        return None
+    vp = np.asarray(viewpoint, float)
+    centre = cap.mean(axis=0)
+    elevation = math.degrees(math.atan2(vp[2] - z_top, float(np.linalg.norm(vp[:2] - centre[:2]))))
+    if elevation < BREADTH_MIN_ELEVATION_DEG:
+        return None
+    cap = cap[:: max(1, len(cap) // 2000)]
+    x, y, zz = ((cap - centre) / 0.1).T
+    design = np.stack([x * x, y * y, zz * zz, x * y, x, y, zz, np.ones_like(x)], axis=1)
+    # the smallest eigenvector of the 8 x 8 scatter matrix (the design's smallest right singular
+    # vector); the scatter by einsum, not by BLAS: a threaded BLAS call leaves its worker threads
+    # spinning, which cost the rest of the fit 0.1 s of another core's CPU time (the benchmark)
+    q = np.linalg.eigh(np.einsum("ni,nj->ij", design, design))[1][:, 0]
+    form = np.array([[q[0], q[3] / 2.0], [q[3] / 2.0, q[1]]]) * np.sign(q[0] + q[1])
+    lam, vec = np.linalg.eigh(form)
+    if not (lam[0] > 0 and lam[1] > 0) or math.sqrt(lam[0] / lam[1]) > BREADTH_MAX_SECTION:
+        return None
+    u = vec[:, 1]  # the larger eigenvalue: the section's short axis
+    return math.atan2(u[1], u[0]) % math.pi
+
+
+def breadth_deviation_deg(phi: float, breadth: float | None) -> float:
+    """The angle (degrees, 0-90) between the normal of a symmetry plane whose face looks along
+    (cos phi, sin phi) and the breadth axis ``breadth`` (radians); NaN when ``breadth`` is None."""
+    if breadth is None:
+        return math.nan
+    d = (phi + math.pi / 2.0 - breadth) % math.pi
+    return math.degrees(min(d, math.pi - d))
+
+
 def face_candidates(
     points: ArrayLike,
     viewpoint: ArrayLike | None,
@@ -566,29 +636,41 @@ def face_candidates(
     template = nose_template(cell)
     prior = toward if (face_toward is not None or viewpoint is not None) else None
     row0 = template_tip_row(cell)
+    # the user's face direction stands: the breadth gate judges only the camera's own view
+    breadth = head_breadth_axis(p, viewpoint) if face_toward is None else None
     out = []
     for a in axes:
-        c = axis_cues(p, a, prior, template, row0)
+        dev = breadth_deviation_deg(a.phi, breadth)
+        c = replace(axis_cues(p, a, prior, template, row0), breadth_deg=dev)
         out.append(c)
         # the template's tip as a second hypothesis where it is not the profile's: a large nose's
         # ridge stands nearly as high 3 cm above the tip as the tip does, and the profile's most
         # prominent peak is then another one (a lip, the chin)
         if c.paper_row >= 0 and abs(c.paper_row - c.tip_row) * cell > TIP_HYPOTHESIS_APART:
-            out.append(axis_cues(p, a, prior, template, row0, tip_row=c.paper_row))
+            out.append(replace(axis_cues(p, a, prior, template, row0, tip_row=c.paper_row), breadth_deg=dev))
     return out
 
 
-def has_nose(ridge: ArrayLike) -> NDArray[np.bool_]:
+def has_nose(ridge: ArrayLike, breadth_deg: ArrayLike | None = None) -> NDArray[np.bool_]:
     """Which candidates may be the face, by their ``ridge`` cues: a tip standing out of the surface
-    beside it (:data:`MIN_RIDGE`)."""
-    return np.asarray(ridge, float) > MIN_RIDGE
+    beside it (:data:`MIN_RIDGE`); with ``breadth_deg``, also a symmetry plane across the head's
+    breadth (:data:`BREADTH_GATE_DEG`; NaN: not judged)."""
+    ok = np.asarray(ridge, float) > MIN_RIDGE
+    if breadth_deg is not None:
+        ok &= ~(np.asarray(breadth_deg, float) > BREADTH_GATE_DEG)
+    return ok
 
 
 def choose_candidate(
-    logits: ArrayLike, ridge: ArrayLike, paper_ncc: ArrayLike, model: FaceModel
+    logits: ArrayLike,
+    ridge: ArrayLike,
+    paper_ncc: ArrayLike,
+    model: FaceModel,
+    breadth_deg: ArrayLike | None = None,
 ) -> tuple[int, str, FloatArray]:
     """The decision of :func:`find_face` among one frame's candidates, from their model scores,
-    ridge cues and template NCCs: the index chosen (-1 when no candidate has a nose), how
+    ridge cues, template NCCs and (optionally) breadth deviations: the index chosen (-1 when no
+    candidate may be the face, :func:`has_nose`), how
     (``"paper"`` or ``"evidence"``) and every candidate's confidence (0 without a nose). The
     paper's candidate is the best template NCC (of its axis's two tip hypotheses, the better
     ranked); it is chosen when it has a nose, an NCC of at least :data:`PAPER_MIN_NCC` and the
@@ -596,7 +678,7 @@ def choose_candidate(
     choice is then accepted (its confidence, its angle) is the caller's."""
     lg = np.asarray(logits, float)
     ncc = np.asarray(paper_ncc, float)
-    nosed = has_nose(ridge)
+    nosed = has_nose(ridge, breadth_deg)
     conf = np.where(nosed, model.confidence(np.where(nosed, lg, 0.0)), 0.0)
     if not np.any(nosed):
         return -1, "evidence", conf
@@ -642,7 +724,14 @@ def find_face(
         [c.cues["ridge"] for c in cands],
         [c.paper_ncc for c in cands],
         fm,
+        [c.breadth_deg for c in cands],
     )
+    if chosen < 0 and np.any(has_nose([c.cues["ridge"] for c in cands])):
+        raise KnitcapError(
+            "no face toward the camera: the head is turned away (every axis with a nose-like tip is "
+            f"more than {BREADTH_GATE_DEG:.0f} degrees off across the head's breadth, seen on the top of "
+            "the head: an ear or a cheek; if the face is visible, give --face-toward X,Y,Z)"
+        )
     if chosen < 0:
         if face_toward is not None:
             raise KnitcapError(

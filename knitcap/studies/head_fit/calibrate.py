@@ -93,6 +93,11 @@ CLIP_QUANTILE = 0.025
 FACE_L2 = 3.0
 
 
+def _breadth(rows: list[dict[str, Any]]) -> list[float]:
+    """The rows' breadth deviations (degrees; NaN, not judged, in rows of runs before the gate)."""
+    return [float(r.get("breadth_deg", math.nan)) for r in rows]
+
+
 def fit_face_model(
     rows: list[dict[str, Any]],
     *,
@@ -124,6 +129,10 @@ def fit_face_model(
     # per frame: the chosen (best-ranked) candidate
     frames = frame_rows(rows)
     chosen_logit, chosen_right, away, yaw, angle = [], [], [], [], []
+    # the threshold is set without the breadth gate (has_nose's ridge alone): the gate is a veto on
+    # top of it, and a threshold fitted behind the veto would spend what the veto gained (the side
+    # views it refuses) on accepting the backs of heads it cannot see (cross-validated by head:
+    # turned-away heads accepted 4 -> 10 of 630 on two folds that way, 4 -> 0 with the veto on top)
     nosed = has_nose([r["ridge"] for r in rows])
     for idx in frames.values():
         # the best-ranked candidate with a nose: find_face's choice except on the paper's path,
@@ -174,7 +183,11 @@ def decide_frames(model: FaceModel, rows: list[dict[str, Any]]) -> dict[str, int
     for idx in frames.values():
         ids = np.array(idx)
         k, _, conf = choose_candidate(
-            logits[ids], [rows[i]["ridge"] for i in ids], [rows[i]["paper_ncc"] for i in ids], model
+            logits[ids],
+            [rows[i]["ridge"] for i in ids],
+            [rows[i]["paper_ncc"] for i in ids],
+            model,
+            _breadth([rows[i] for i in ids]),
         )
         accepted, j = False, -1
         if k >= 0:

@@ -186,6 +186,7 @@ def face_candidate_rows(
                 "q": c.axis.q,
                 "phi": c.axis.phi,
                 "forward": c.forward,
+                "breadth_deg": c.breadth_deg,
                 **c.cues,
             }
         )
