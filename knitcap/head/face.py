@@ -728,9 +728,9 @@ def find_face(
     )
     if chosen < 0 and np.any(has_nose([c.cues["ridge"] for c in cands])):
         raise KnitcapError(
-            "no face toward the camera: the head is turned away (every axis with a nose-like tip is "
-            f"more than {BREADTH_GATE_DEG:.0f} degrees off across the head's breadth, seen on the top of "
-            "the head: an ear or a cheek; if the face is visible, give --face-toward X,Y,Z)"
+            "no face toward the camera: the head is turned away (every axis with a nose-like tip has its "
+            f"plane more than {BREADTH_GATE_DEG:.0f} degrees from across the head's breadth, seen on the "
+            "top of the head: an ear or a cheek; if the face is visible, give --face-toward X,Y,Z)"
         )
     if chosen < 0:
         if face_toward is not None:
