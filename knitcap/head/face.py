@@ -155,7 +155,7 @@ MIN_RIDGE = 0.0
 #: across the head's breadth, so a candidate whose plane's normal lies more than this (degrees)
 #: from the breadth axis of the top of the head is not the face, whatever the model scores. On the
 #: tuning population the breadth axis lay within 26 degrees of the true one on all 360 face frames
-#: and all 90 turned-away frames (median 2-6); the turned-away heads the model accepted (turned
+#: and within 28 on all 90 turned-away frames (median 2-6); the turned-away heads the model accepted (turned
 #: 98-136 degrees, an ear or a cheek taken for the nose) had their candidates 85-90 degrees off.
 BREADTH_GATE_DEG = 50.0
 #: The breadth is read off the head points within this (m) of the top of the head.
