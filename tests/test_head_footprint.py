@@ -121,6 +121,15 @@ def _brute_force_flying(rng_img: np.ndarray, jump: float) -> np.ndarray:
     return out
 
 
+def _assert_matches(mask, want, g):
+    """``mask(subset)`` (a 3 x 3-window mask of every point, or of the points ``subset`` indexes)
+    equals the brute force's ``want``, for all the points and for a random subset of them (judged
+    within their bounding box, against all their neighbours)."""
+    assert np.array_equal(mask(None), want)
+    subset = np.flatnonzero(g.uniform(size=len(want)) < 0.3)
+    assert np.array_equal(mask(subset), want[subset])
+
+
 @settings(max_examples=40, deadline=None)
 @given(seed=st.integers(0, 10**6), jump=st.floats(0.005, 0.05), holes=st.floats(0.0, 0.4))
 def test_flying_pixel_mask_against_a_brute_force_window(seed, jump, holes):
@@ -133,11 +142,8 @@ def test_flying_pixel_mask_against_a_brute_force_window(seed, jump, holes):
     dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
     vp = np.array([0.2, -0.1, 0.3])
     pts = vp + dirs * ranges.flat[pix][:, None]
-    got = flying_pixel_mask(pts, pix, shape, vp, jump=jump)
     want = _brute_force_flying(ranges, jump).flat[pix]
-    assert np.array_equal(got, want)
-    subset = np.flatnonzero(g.uniform(size=len(pix)) < 0.3)  # judged within their bounding box
-    assert np.array_equal(flying_pixel_mask(pts, pix, shape, vp, jump=jump, subset=subset), want[subset])
+    _assert_matches(lambda subset: flying_pixel_mask(pts, pix, shape, vp, jump=jump, subset=subset), want, g)
 
 
 def test_the_tof_models_mixed_pixels_are_found_and_nothing_else():
@@ -202,11 +208,8 @@ def test_veil_mask_against_brute_force_angles(seed, deg, holes):
     img[g.uniform(size=shape) < holes] = np.nan
     pix = np.flatnonzero(np.isfinite(img[..., 0]))
     pts = img.reshape(-1, 3)[pix]
-    got = veil_mask(pts, pix, shape, vp, max_angle_deg=deg)
     want = _brute_force_veil(img, vp, deg).flat[pix]
-    assert np.array_equal(got, want)
-    subset = np.flatnonzero(g.uniform(size=len(pix)) < 0.3)  # judged against all their neighbours
-    assert np.array_equal(veil_mask(pts, pix, shape, vp, max_angle_deg=deg, subset=subset), want[subset])
+    _assert_matches(lambda subset: veil_mask(pts, pix, shape, vp, max_angle_deg=deg, subset=subset), want, g)
 
 
 @pytest.mark.parametrize("incidence", [0.0, 45.0, 70.0, 80.0, 85.0, 88.0])
