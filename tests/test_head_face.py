@@ -8,6 +8,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import knitcap.head.face as face_mod
 from knitcap.errors import KnitcapError
@@ -149,10 +151,14 @@ def test_the_relief_cue_tells_a_face_from_the_back_of_a_head(mannequin, sensor):
     assert max(c.cues["relief"] for c in face_candidates(pts, vp)) < 0.45
 
 
-def test_the_profile_tip_is_not_the_noisiest_point_above_the_nose():
-    """A nose profile rising slowly from the bridge and falling steeply under the tip, with noise:
-    the frontmost cell (the noise maximum) lies above the tip on average; the tip read off the
-    profile's parabola (:func:`knitcap.head.face._profile_tip`) is closer in height."""
+def test_the_profile_tip_stays_within_a_row_of_a_rounded_noisy_tip():
+    """A nose profile rising slowly from the bridge and falling under a rounded tip, with noise of
+    0.5 and 1.5 mm a row (the smoothed profile's own is 0.2-0.5 mm about the nose ridge on the
+    tuning population): the tip read off the profile (:func:`knitcap.head.face._profile_tip`: the
+    parabola's vertex, moved halfway down the front where the profile goes on within
+    TIP_FRONT_DROP below it) stays on the axis, at the profile's depth, and within a row (3 mm) of
+    the true tip on average. (The rule's gain is on noses whose front falls nearly vertically to the
+    tip: the rendered test below.)"""
     from knitcap.head.face import _profile_tip
     from knitcap.head.symmetry import AxisCandidate, RangeImage
 
@@ -163,16 +169,75 @@ def test_the_profile_tip_is_not_the_noisiest_point_above_the_nose():
     img = RangeImage(np.zeros((n, 3)), np.zeros((n, 3), dtype=np.intp), 0.0, np.zeros(3), cell, -cell, 0.0)
     cand = AxisCandidate(0.1, 0.0, 3, img)  # axis through column 1 (s = 0)
     rng = np.random.default_rng(0)
-    err_max, err_fit = [], []
-    for _ in range(200):
-        prof = shape + rng.normal(0.0, 0.0015, n)
-        tip = int(np.argmax(prof))
-        z_true = img.row_z(tip_true)
-        err_max.append(abs(img.row_z(tip) - z_true))
-        got = _profile_tip(img, cand, prof, tip, np.zeros(3))
-        err_fit.append(abs(got[2] - z_true))
-        assert got[0] == pytest.approx(float(prof[tip]))  # on the axis, at the profile's depth
-    assert np.mean(err_fit) < 0.75 * np.mean(err_max)
+    for sigma in (0.0005, 0.0015):
+        err = []
+        for _ in range(200):
+            prof = shape + rng.normal(0.0, sigma, n)
+            tip = int(np.argmax(prof))
+            got = _profile_tip(img, cand, prof, tip, np.zeros(3))
+            err.append(abs(got[2] - img.row_z(tip_true)))
+            assert got[0] == pytest.approx(float(prof[tip]))  # on the axis, at the profile's depth
+        assert np.mean(err) < cell
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.lists(st.one_of(st.floats(-0.01, 0.01), st.just(math.nan)), min_size=1, max_size=12),
+    st.floats(0.0005, 0.005),
+)
+def test_the_nose_front_ends_where_a_brute_force_reading_of_its_definition_does(vals, drop):
+    """_front_end against its definition, checked row by row: the last row r from the tip on such
+    that every row from the tip to r has a reading and none lies more than ``drop`` below the
+    highest of the rows before and at it."""
+    from knitcap.head.face import _front_end
+
+    prof = np.array(vals, float)
+    want = 0
+    if math.isfinite(prof[0]):
+        for r in range(1, len(prof)):
+            seg = prof[: r + 1]
+            if np.all(np.isfinite(seg)) and all(seg[j] >= seg[: j + 1].max() - drop for j in range(1, r + 1)):
+                want = r
+            else:
+                break
+    assert _front_end(prof, 0, drop) == want
+
+
+#: A blunt, wide nose whose front falls nearly vertically to its tip (the report population's rm17 of
+#: seed 2, whose nose was found 10-12 mm too high before the front rule).
+FLAT_FRONT = MannequinShape(
+    semi_axes=(0.0701, 0.0998, 0.0929),
+    nose_protrusion=0.0113,
+    nose_width=1.44,
+    face_depth=-0.0103,
+    chin=0.011,
+)
+
+
+@pytest.fixture(scope="module")
+def flat_front_mannequin():
+    return mannequin_mesh(table=True, shape=FLAT_FRONT, subdivisions=5)
+
+
+def test_a_flat_fronted_nose_is_found_at_its_tip_not_up_its_front(flat_front_mannequin):
+    """Rendered with noise by the structured-light and time-of-flight models at three yaws: the tip
+    found lies within 5.5 mm in height of the mesh's foremost vertex on the face's mid-plane on every
+    frame and within 3.5 mm on average (before the front rule: 2-8 mm too high, 5.2 mm on average)."""
+    mesh = mannequin_mesh(table=False, shape=FLAT_FRONT, subdivisions=5)
+    v = np.asarray(mesh.vertices)
+    mid = v[np.abs(v[:, 0]) < 0.004]
+    tip0 = mid[np.argmax(mid[:, 1])]
+    up = []
+    for sensor in ("kinect1", "kinect2"):
+        for yaw, seed in ((0.0, 1), (-15.0, 2), (15.0, 3)):
+            pts, vp, f = _head_points(flat_front_mannequin, yaw, seed, sensor)
+            face = find_face(pts, vp)
+            tip = f.mesh2world[:3, :3] @ tip0 + f.mesh2world[:3, 3]
+            assert np.linalg.norm(face.symmetry.nose_tip - tip) < 0.01
+            up.append(face.symmetry.nose_tip[2] - tip[2])
+    up = np.abs(up)
+    assert np.all(up < 0.0055), up
+    assert np.mean(up) < 0.0035, up
 
 
 def _with_ridge(cands, ridges):

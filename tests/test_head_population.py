@@ -86,6 +86,7 @@ def test_small_population_study_writes_consistent_tables(small_study):
         assert s["median_ratio"] == pytest.approx(float(np.median(ratios)))
         assert s["max_nose_mm"] == pytest.approx(max(float(r["nose_error_mm"]) for r in mine))
     assert "| kinect1 |" in text and "| d435 |" in text
+    assert all(isinstance(r["nose_readings"], int) and r["nose_readings"] >= 0 for r in result["rows"])
     for r in result["rows"]:
         if not r["refused"]:
             assert r["ratio"] == pytest.approx(r["rmsd_true_mm"] / r["best_rmsd_mm"])
@@ -187,3 +188,43 @@ def test_the_ratio_figure_draws_outliers_in_its_last_bar_and_sensors_without_fit
     path = tmp_path / "ratio.png"
     plot_ratio_distribution(rows, path)
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_the_nose_readings_count_the_finite_points_within_a_centimetre_of_the_tip():
+    """trials.nose_readings against a brute-force count on an organised cloud with holes (NaN)."""
+    from knitcap.studies.head_fit.trials import NOSE_SEEN_RADIUS, nose_readings
+
+    rng = np.random.default_rng(3)
+    tip = np.array([0.1, -0.2, 0.9])
+    cloud = tip + rng.normal(0.0, 0.012, (40, 30, 3))
+    cloud[rng.random((40, 30)) < 0.3] = np.nan
+    want = sum(
+        1
+        for p in cloud.reshape(-1, 3)
+        if np.all(np.isfinite(p)) and np.sqrt(np.sum((p - tip) ** 2)) < NOSE_SEEN_RADIUS
+    )
+    assert 0 < want < 40 * 30
+    assert nose_readings(cloud, tip) == want
+    assert nose_readings(cloud.reshape(-1, 3), tip) == want
+    assert nose_readings(np.full((5, 5, 3), np.nan), tip) == 0
+
+
+def test_the_sensor_summary_splits_the_nose_error_by_whether_the_nose_was_in_the_data():
+    """A fit whose nose lay in a hole (fewer than NOSE_SEEN_READINGS readings near the true tip)
+    counts in max_nose_mm but not in max_nose_mm_seen; rows without the column count as seen."""
+    from knitcap.studies.head_fit.trials import NOSE_SEEN_READINGS
+
+    def fit(nose: float, readings: int | None) -> dict:
+        r = {
+            "sensor": "k", "away": False, "yaw_deg": 0.0, "refused": False, "ratio": 1.1,
+            "nose_error_mm": nose, "heading_error_deg": 1.0, "rmsd_true_mm": 3.0, "cpu_s": 0.3,
+        }  # fmt: skip
+        if readings is not None:
+            r["nose_readings"] = readings
+        return r
+
+    s = sensor_summary(
+        [fit(4.0, 40), fit(12.0, NOSE_SEEN_READINGS), fit(30.0, NOSE_SEEN_READINGS - 1), fit(6.0, None)], "k"
+    )
+    assert s["max_nose_mm"] == 30.0 and s["nose_over_10mm"] == 2
+    assert s["fitted_nose_seen"] == 3 and s["max_nose_mm_seen"] == 12.0 and s["nose_over_10mm_seen"] == 1

@@ -51,7 +51,12 @@ profile's most prominent peak is then a lip or the chin); both are candidates of
 
 The nose tip of a candidate is read off the smoothed profile (its depth at the tip row, its height
 at the vertex of a parabola through the rows within 9 mm), not taken as the frontmost point of the
-cloud there: that point is a noise maximum, and it lies above the tip on a noisy sensor.
+cloud there: that point is a noise maximum, and it lies above the tip on a noisy sensor. Where the
+nose's front then goes on down nearly vertically (the profile stays within :data:`TIP_FRONT_DROP`
+of its highest value), the peak and the vertex can be any row of that front, and the tip is taken
+halfway down it (:func:`_front_end`): on the report population, the fits whose nose was found
+10-19 mm too high with the nose in the data were such fronts (a blunt or flat-fronted nose whose
+profile changes by 1-2 mm over 12 mm of height).
 
 A candidate whose tip does not stand out of the surface 21 mm either side at all (``ridge`` <=
 :data:`MIN_RIDGE`: no nose, not even a skull's curve) is never the face, whatever the model scores:
@@ -132,6 +137,12 @@ TIP_HYPOTHESIS_APART = 0.009
 #: the tuning population smaller margins swapped in noise bumps of the D435 (a tip 27-31 mm off)
 #: and larger ones changed nothing more.
 TIP_FORWARD_MARGIN = 0.003
+#: The nose's front, followed down from the profile's tip (:func:`_front_end`), goes on while the
+#: profile stays within this (m) of its highest value from the tip on; below it the nose's underside
+#: falls away. Chosen on the tuning population (the variants tried, 1.5-3 mm and where on the front
+#: the tip is put, in docs/results/head-fit-population.md, "The nose tip on a flat front"); 3 mm is
+#: also :data:`TIP_FORWARD_MARGIN`, about twice the profile's noise on the active-stereo camera.
+TIP_FRONT_DROP = 0.003
 #: The cues that read the surface beside the axis (``ridge``, ``eyes``) take, where the cell at
 #: their distance is empty, the first reading up to this many cells (3 mm each) further out: a
 #: Kinect v1 leaves the cells 21 mm either side of a nose tip empty in its shadow on some frames of a
@@ -386,14 +397,17 @@ def axis_cues(
 def _profile_tip(img: Any, cand: AxisCandidate, prof: FloatArray, tip: int, point: FloatArray) -> FloatArray:
     """The nose tip on the smoothed profile rather than the frontmost point: on the axis, at the
     profile's depth at the tip row, and at the height of the vertex of the parabola through the
-    profile's rows within 9 mm of it (when it is a maximum within that band). The frontmost point
-    of a noisy cloud is a noise maximum: above the tip the ridge falls slowly and below it the
-    nose's underside steeply, so the noisiest maxima lie above the tip (3-13 mm too high on an
-    active-stereo camera seen from 45 degrees above). ``point`` when the profile has no value."""
+    profile's rows within 9 mm of it (when it is a maximum within that band), moved halfway down
+    the nose's front where that goes on below it (:func:`_front_end`, to its last row less one).
+    The frontmost point of a noisy cloud is a noise maximum: above the tip the ridge falls slowly
+    and below it the nose's underside steeply, so the noisiest maxima lie above the tip (3-13 mm
+    too high on an active-stereo camera seen from 45 degrees above); on a nose whose front falls
+    nearly vertically to the tip, the vertex itself can lie anywhere on that front. ``point`` when
+    the profile has no value."""
     if not np.isfinite(prof[tip]):
         return point
     out = img.center + cand.s_axis * cand.e + float(prof[tip]) * cand.d
-    out[2] = img.row_z(tip)
+    vertex = float(tip)
     half = max(1, round(0.009 / img.cell))
     rows = np.arange(tip - half, tip + half + 1)
     rows = rows[(rows >= 0) & (rows < len(prof))]
@@ -405,8 +419,30 @@ def _profile_tip(img: Any, cand: AxisCandidate, prof: FloatArray, tip: int, poin
             # the vertex is interpolated, never extrapolated past the rows with a reading: where
             # the profile rises to the edge of the shadow under the nose, the tip is that edge
             lo, hi = max(-half, int(rows[ok][0]) - tip), min(half, int(rows[ok][-1]) - tip)
-            out[2] = img.row_z(tip + float(np.clip(-a1 / (2 * a2), lo, hi)))
+            vertex = tip + float(np.clip(-a1 / (2 * a2), lo, hi))
+    # the nose's front followed down from there: where it falls (nearly) vertically to the tip, the
+    # peak and the vertex can be any row of it, and the tip is taken halfway down it (to its last
+    # row less the one row by which the 3 x 3 smoothing spreads it)
+    end = _front_end(prof, round(vertex), TIP_FRONT_DROP)
+    out[2] = img.row_z(vertex + max(0.0, end - 1.0 - vertex) / 2.0)
     return out
+
+
+def _front_end(prof: FloatArray, tip: int, drop: float) -> int:
+    """The lowest row of the nose's front below row ``tip``: the profile followed down for as long
+    as it has a reading and stays within ``drop`` (m) of its highest value from ``tip`` on
+    (``tip`` itself when it has no reading)."""
+    top = float(prof[tip])
+    end = tip
+    if not math.isfinite(top):
+        return tip
+    for r in range(tip + 1, len(prof)):
+        v = float(prof[r])
+        if not math.isfinite(v) or v < top - drop:
+            break
+        top = max(top, v)
+        end = r
+    return end
 
 
 def _plausible(x: float, high: float) -> float:

@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from knitcap.fileio import write_bytes_atomic, write_json_atomic
+from knitcap.studies.head_fit.trials import NOSE_SEEN_READINGS
 
 TARGETS = {"median_ratio": 1.15, "worst_ratio": 1.3, "nose_mm": 10.0, "heading_deg": 5.0}
 FACE_RANGE_DEG = 25.0
@@ -41,6 +42,7 @@ def sensor_summary(rows: list[dict[str, Any]], sensor: str) -> dict[str, Any]:
     away = [r for r in mine if r["away"]]
     ratio = np.array([r["ratio"] for r in fitted])
     nose = np.array([r["nose_error_mm"] for r in fitted])
+    seen = np.array([r.get("nose_readings", NOSE_SEEN_READINGS) >= NOSE_SEEN_READINGS for r in fitted], bool)
     head = np.array([r["heading_error_deg"] for r in fitted])
     refused_faces = len(faces) - len(fitted)
     away_refused = sum(r["refused"] for r in away)
@@ -58,6 +60,11 @@ def sensor_summary(rows: list[dict[str, Any]], sensor: str) -> dict[str, Any]:
         "median_nose_mm": q(nose, 50),
         "max_nose_mm": float(nose.max()) if len(nose) else math.nan,
         "nose_over_10mm": int(np.sum(nose > TARGETS["nose_mm"])),
+        # the same over the fits whose nose the sensor saw (trials.NOSE_SEEN_READINGS readings or
+        # more near the true tip; a run without the column counts every fit as seen)
+        "fitted_nose_seen": int(np.sum(seen)),
+        "max_nose_mm_seen": float(nose[seen].max()) if np.any(seen) else math.nan,
+        "nose_over_10mm_seen": int(np.sum(nose[seen] > TARGETS["nose_mm"])),
         "median_nose_offset_mm": {  # per component, in the head's frame (x right, y forward, z up)
             k: q(np.array([r[f"nose_error_{k}_mm"] for r in fitted if f"nose_error_{k}_mm" in r]), 50)
             for k in ("lateral", "forward", "up")
@@ -221,6 +228,7 @@ def markdown(
         "median nose mm",
         "median nose offset mm (right / forward / up)",
         "faces with nose > 10 mm",
+        "the same, nose in the data (max mm)",
         "median heading deg",
         "faces with heading > 5 deg",
         "median true RMSD mm",
@@ -240,6 +248,7 @@ def markdown(
                     )
                     or "-",
                     f"{s['nose_over_10mm']}/{s['fitted']}",
+                    f"{s['nose_over_10mm_seen']}/{s['fitted_nose_seen']} ({_fmt(s['max_nose_mm_seen'], 1)})",
                     _fmt(s["median_heading_deg"], 1),
                     f"{s['heading_over_5deg']}/{s['fitted']}",
                     _fmt(s["median_rmsd_true_mm"]),

@@ -73,6 +73,23 @@ def _truth_in_world(subject: Subject, m2w: np.ndarray) -> tuple[np.ndarray, np.n
     return subject.upper @ r.T + c, r @ subject.nose_tip + c, r @ np.array([0.0, 1.0, 0.0])
 
 
+#: A fit's nose counts as in the data when the sensor has at least NOSE_SEEN_READINGS readings
+#: within NOSE_SEEN_RADIUS (m) of the true tip: on the report population the fits whose nose lay
+#: in one of the population's holes had 0-6 readings within 1 cm, those with the nose seen 8-51.
+NOSE_SEEN_RADIUS = 0.01
+NOSE_SEEN_READINGS = 5
+
+
+def nose_readings(cloud: np.ndarray, nose_true: np.ndarray) -> int:
+    """The readings of ``cloud`` (any shape ending in 3, NaN where none) within
+    :data:`NOSE_SEEN_RADIUS` of ``nose_true``: how much of the nose the sensor saw (0 where a
+    hole lies over it)."""
+    xyz = np.asarray(cloud, float).reshape(-1, 3)
+    xyz = xyz[np.all(np.isfinite(xyz), axis=1)]
+    dist = np.linalg.norm(xyz - np.asarray(nose_true, float), axis=1)
+    return int(np.count_nonzero(dist < NOSE_SEEN_RADIUS))
+
+
 def run_population_trial(
     subject: Subject,
     placement: Placement,
@@ -106,7 +123,10 @@ def run_population_trial(
     # would add about 0.1 s of another core to the process's CPU time (the fit is single-threaded)
     c0 = time.thread_time()
     try:
-        pc = cloud_from_points(fuse_frames(pts), viewpoint=f.viewpoint, source=subject.name)
+        fused = fuse_frames(pts)
+        rec["nose_readings"] = nose_readings(fused, nose_true)
+        c0 = time.thread_time()
+        pc = cloud_from_points(fused, viewpoint=f.viewpoint, source=subject.name)
         head = fit_head(pc, generations=generations, seed=placement.seed % 2**31 + 1, **(fit_options or {}))
     except KnitcapError as exc:
         rec.update(refused=True, reason=str(exc), cpu_s=time.thread_time() - c0)
