@@ -123,9 +123,10 @@ def run_population_trial(
     # would add about 0.1 s of another core to the process's CPU time (the fit is single-threaded)
     c0 = time.thread_time()
     try:
-        fused = fuse_frames(pts)
+        fused = fuse_frames(pts)  # part of the fit from several frames: timed
+        count_start = time.thread_time()
         rec["nose_readings"] = nose_readings(fused, nose_true)
-        c0 = time.thread_time()
+        c0 += time.thread_time() - count_start  # the study's count is not the fit's time
         pc = cloud_from_points(fused, viewpoint=f.viewpoint, source=subject.name)
         head = fit_head(pc, generations=generations, seed=placement.seed % 2**31 + 1, **(fit_options or {}))
     except KnitcapError as exc:
