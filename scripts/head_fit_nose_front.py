@@ -104,18 +104,9 @@ def dump(path: Path, workers: int) -> None:
     print(f"{len(rows)} face frames ({sum(r['refused'] for r in rows)} refused) -> {path}")
 
 
-def front_end(prof: np.ndarray, tip: int, drop: float) -> int:
-    top, end = prof[tip], tip
-    if not np.isfinite(top):
-        return tip
-    for r in range(tip + 1, len(prof)):
-        if not np.isfinite(prof[r]) or prof[r] < top - drop:
-            break
-        top, end = max(top, prof[r]), r
-    return end
-
-
 def rules(path: Path) -> None:
+    from knitcap.head.face import _front_end as front_end
+
     rows = [r for r in pickle.loads(path.read_bytes()) if not r["refused"]]
 
     def height(r: dict[str, Any], drop: float | None, where: str) -> float:
