@@ -219,10 +219,14 @@ def flat_front_mannequin():
     return mannequin_mesh(table=True, shape=FLAT_FRONT, subdivisions=5)
 
 
-def test_a_flat_fronted_nose_is_found_at_its_tip_not_up_its_front(flat_front_mannequin):
-    """Rendered with noise by the structured-light and time-of-flight models at three yaws: the tip
-    found lies within 5.5 mm in height of the mesh's foremost vertex on the face's mid-plane on every
-    frame and within 3.5 mm on average (before the front rule: 2-8 mm too high, 5.2 mm on average)."""
+@pytest.mark.parametrize(("mirror", "worst", "mean"), [(False, 0.0055, 0.0035), (True, 0.006, 0.004)])
+def test_a_flat_fronted_nose_is_found_at_its_tip_not_up_its_front(flat_front_mannequin, mirror, worst, mean):
+    """Rendered with noise by the structured-light and time-of-flight models at three yaws: on the
+    chosen axis (``mirror=False``) the tip found lies within 5.5 mm in height of the mesh's foremost
+    vertex on the face's mid-plane on every frame and within 3.5 mm on average (before the front
+    rule: 2-8 mm too high, 5.2 mm on average; measured with it: 5.1 and 3.1 mm). Read again on the
+    plane turned by mirroring (the default), within 6 and 4 mm (measured: 5.6 and 3.5 mm; the
+    turned plane's profile is another column of the range image)."""
     mesh = mannequin_mesh(table=False, shape=FLAT_FRONT, subdivisions=5)
     v = np.asarray(mesh.vertices)
     mid = v[np.abs(v[:, 0]) < 0.004]
@@ -231,13 +235,13 @@ def test_a_flat_fronted_nose_is_found_at_its_tip_not_up_its_front(flat_front_man
     for sensor in ("kinect1", "kinect2"):
         for yaw, seed in ((0.0, 1), (-15.0, 2), (15.0, 3)):
             pts, vp, f = _head_points(flat_front_mannequin, yaw, seed, sensor)
-            face = find_face(pts, vp)
+            face = find_face(pts, vp, mirror=mirror)
             tip = f.mesh2world[:3, :3] @ tip0 + f.mesh2world[:3, 3]
             assert np.linalg.norm(face.symmetry.nose_tip - tip) < 0.01
             up.append(face.symmetry.nose_tip[2] - tip[2])
     up = np.abs(up)
-    assert np.all(up < 0.0055), up
-    assert np.mean(up) < 0.0035, up
+    assert np.all(up < worst), up
+    assert np.mean(up) < mean, up
 
 
 def _with_ridge(cands, ridges):
@@ -468,12 +472,14 @@ def test_an_axis_between_two_columns_takes_the_cells_either_placement_has():
 def test_find_face_takes_the_nose_tip_of_the_foremost_hypothesis_on_its_axis(mannequin, monkeypatch):
     """find_face keeps the chosen candidate (its axis, confidence and method) but takes the nose tip
     of a hypothesis on the same axis whose profile stands more than TIP_FORWARD_MARGIN further
-    forward; one on another axis, or within the margin, leaves the tip alone."""
+    forward; one on another axis, or within the margin, leaves the tip alone. (On the chosen axis:
+    the plane turned by mirroring reads the tip again at the hypothesis's row, which the planted
+    twin below does not move.)"""
     from knitcap.head.face import TIP_FORWARD_MARGIN
 
     pts, vp, _ = _head_points(mannequin, 0.0, 3)
     cands = face_candidates(pts, vp)
-    base = find_face(pts, vp)
+    base = find_face(pts, vp, mirror=False)
     k = base.chosen
     chosen = cands[k]
     planted = np.asarray(chosen.nose_tip) + np.array([0.0, 0.0, -0.012])  # a tip 12 mm lower
@@ -493,7 +499,7 @@ def test_find_face_takes_the_nose_tip_of_the_foremost_hypothesis_on_its_axis(man
     ]:
         extra = twin(gain, same)
         monkeypatch.setattr(face_mod, "face_candidates", lambda *a, _e=extra, **kw: [*cands, _e])
-        face = find_face(pts, vp)
+        face = find_face(pts, vp, mirror=False)
         assert face.chosen == k and face.confidence == pytest.approx(base.confidence)
         assert face.method == base.method
         if moved:

@@ -175,6 +175,9 @@ BREADTH_TOP = 0.10
 BREADTH_MAX_SECTION = 0.92
 #: The top of the head is seen only from a camera at least this high above it (degrees).
 BREADTH_MIN_ELEVATION_DEG = 20.0
+#: On the axis refined by mirroring, the nose tip is the profile's highest row within this many
+#: rows (3 mm each) of the chosen tip's row.
+MIRROR_TIP_ROWS = 3
 
 
 @dataclass(frozen=True)
@@ -213,6 +216,9 @@ class FaceResult:
     candidates: list[FaceCandidate] = field(default_factory=list)
     scores: FloatArray = field(default_factory=lambda: np.zeros(0))
     chosen: int = -1
+    #: the refinement of the chosen plane by mirroring (:meth:`knitcap.head.mirror.MirrorPlane.to_dict`),
+    #: None where it was not run
+    mirror: dict[str, float | int] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         best = self.chosen if self.chosen >= 0 else (int(np.argmax(self.scores)) if len(self.scores) else -1)
@@ -222,6 +228,7 @@ class FaceResult:
             "angle_to_camera_deg": self.angle_deg,
             "n_candidates": len(self.candidates),
             "cues": None if best < 0 else self.candidates[best].cues,
+            "mirror": self.mirror,
         }
 
 
@@ -749,9 +756,12 @@ def find_face(
     face_toward: ArrayLike | None = None,
     model: FaceModel | None = None,
     max_face_angle_deg: float = MAX_FACE_ANGLE_DEG,
+    mirror: bool = True,
 ) -> FaceResult:
     """Find the face of the head points (fitting frame, +z up) seen from ``viewpoint`` (see the
-    module docstring); raises a one-line :class:`KnitcapError` that says why when it refuses."""
+    module docstring); raises a one-line :class:`KnitcapError` that says why when it refuses.
+    ``mirror``: refine the chosen face's symmetry plane by mirroring its points, and read its nose
+    tip off the refined axis (:mod:`knitcap.head.mirror`; the decision is made before it)."""
     fm = default_face_model() if model is None else model
     p = np.asarray(points, float)
     cands = face_candidates(p, viewpoint, face_toward=face_toward)
@@ -808,6 +818,7 @@ def find_face(
         [k.forward for k in cands],
         [k.cues["ridge"] for k in cands],
     )
+    tip_row = cands[tip].tip_row
     if tip != chosen:
         nose = cands[tip].nose_tip
     elif method == "paper":
@@ -816,18 +827,63 @@ def find_face(
         nose = nose_on_axis(p, c.axis, c.paper_row)
         if np.linalg.norm(c.nose_tip - nose) <= PAPER_TIP_AGREE:
             nose = c.nose_tip
+        else:
+            tip_row = c.paper_row
     else:
         nose = c.nose_tip
-    point = c.axis.image.center + c.axis.s_axis * c.axis.e
+    axis = c.axis
+    plane = None
+    if mirror:
+        axis, nose, plane = _mirrored_axis(p, axis, nose, tip_row, viewpoint)
+    point = axis.image.center + axis.s_axis * axis.e
     point[2] = nose[2]
     sym = SymmetryResult(
         nose_tip=nose,
         plane_point=point,
-        normal=-c.axis.e,
-        v=c.axis.d,
-        phi=c.axis.phi,
-        measure=c.axis.measure,
+        normal=-axis.e,
+        v=axis.d,
+        phi=axis.phi,
+        measure=axis.measure,
         ncc=float(c.paper_ncc),
         n_candidates=len(cands),
     )
-    return FaceResult(sym, confidence, method, angle, cands, conf, chosen)
+    return FaceResult(sym, confidence, method, angle, cands, conf, chosen, plane)
+
+
+def _mirrored_axis(
+    points: FloatArray, axis: AxisCandidate, nose: FloatArray, tip_row: int, viewpoint: ArrayLike | None
+) -> tuple[AxisCandidate, FloatArray, dict[str, float | int] | None]:
+    """The chosen axis with its plane refined by mirroring (:mod:`knitcap.head.mirror`), and the
+    nose tip read off the refined axis's profile as :func:`axis_cues` reads it (the profile's
+    highest row within :data:`MIRROR_TIP_ROWS` of ``tip_row``, then :func:`_profile_tip`), or, where
+    that profile has no reading at ``tip_row``, ``nose`` moved onto the refined plane; the axis and
+    ``nose`` unchanged where the plane did not move. Also the refinement's record."""
+    from knitcap.head.mirror import refine_symmetry_plane
+    from knitcap.head.symmetry import range_image, symmetry_measure
+
+    plane = refine_symmetry_plane(points, nose, axis.phi, viewpoint=viewpoint)
+    record = plane.to_dict(axis.phi)
+    if plane.n_points == 0 or (plane.phi == axis.phi and plane.offset == 0.0):
+        return axis, nose, record
+    old = axis.image
+    img = range_image(points, plane.phi, center=old.center, cell=old.cell, half_width=-old.s0)
+    e = np.array([-math.sin(plane.phi), math.cos(plane.phi), 0.0])
+    s_centre = float((nose - old.center) @ e) + plane.offset  # the plane's offset from the centre
+    # half-column q lies at s0 + (q / 2 + 1/2) cell (AxisCandidate.s_axis)
+    q = round(2.0 * ((s_centre - img.s0) / img.cell - 0.5))
+    measure = float(symmetry_measure(img.depth, [q])[0])
+    refined = AxisCandidate(measure, plane.phi, q, img)
+    prof = _profile(img, q, _smoothed(img.depth))
+    if not (0 <= tip_row < len(prof) and np.isfinite(prof[tip_row])):
+        # no reading on the refined axis at the tip's row (the nose in a hole, a shadow): the tip
+        # keeps its height and moves onto the refined plane (the profile's readings nearest the
+        # hole are its edge, not the tip)
+        return refined, nose + plane.offset * e, record
+    rows = np.arange(max(0, tip_row - MIRROR_TIP_ROWS), min(len(prof), tip_row + MIRROR_TIP_ROWS + 1))
+    vals = prof[rows]
+    peak = int(rows[np.nanargmax(vals)])
+    try:
+        point = nose_on_axis(points, refined, peak)
+    except KnitcapError:
+        point = nose + plane.offset * e
+    return refined, _profile_tip(img, refined, prof, peak, point), record

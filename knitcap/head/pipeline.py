@@ -96,6 +96,7 @@ def fit_head(
     max_incidence_deg: float = MAX_INCIDENCE_DEG,
     flying_jump: float | None = FLYING_JUMP,
     veil_deg: float | None = VEIL_DEG,
+    mirror: bool = True,
 ) -> HeadModel:
     """Fit the head ellipsoid to one depth cloud (paper §III). ``cloud`` is a :class:`PointCloud`
     or an (n x 3 / H x W x 3) array in metres with +z up; ``viewpoint`` overrides the cloud's
@@ -118,6 +119,8 @@ def fit_head(
     (:mod:`knitcap.head.footprint`; on by default, needs the camera's position).
     ``veil_deg``: the face search leaves out the far ends of veils, the neighbours of a depth jump
     within that angle of the viewing ray (:func:`face_search_points`; None: every head point).
+    ``mirror``: refine the face's symmetry plane by mirroring its points once the face is chosen
+    (:mod:`knitcap.head.mirror`; on by default).
     The silhouette and the outline need the camera's position: without a known
     viewpoint neither is used."""
     t_start = time.perf_counter()
@@ -142,7 +145,7 @@ def fit_head(
     # no camera position known: search every direction, and do not judge how the face is turned
     known = viewpoint is not None or pc.viewpoint_known
     face_pts, n_veil = face_search_points(pc, seg.head_index, vp if known else None, veil_deg)
-    face = find_face(face_pts, vp if known else None, face_toward=toward)
+    face = find_face(face_pts, vp if known else None, face_toward=toward, mirror=mirror)
     sym = face.symmetry
     timings["symmetry"] = time.perf_counter() - t
 
