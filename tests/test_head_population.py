@@ -228,3 +228,48 @@ def test_the_sensor_summary_splits_the_nose_error_by_whether_the_nose_was_in_the
     )
     assert s["max_nose_mm"] == 30.0 and s["nose_over_10mm"] == 2
     assert s["fitted_nose_seen"] == 3 and s["max_nose_mm_seen"] == 12.0 and s["nose_over_10mm_seen"] == 1
+
+
+def test_the_truth_s_samples_depend_on_the_surface_not_on_how_the_mesh_lists_it():
+    """The same surface with its faces shuffled and each face's corners rotated (what another
+    trimesh version's ``split`` returns) gives the same samples, bit for bit."""
+    import trimesh
+
+    from knitcap.studies.head_fit.subjects import area_samples
+
+    mesh = trimesh.creation.icosphere(3, radius=0.1)
+    rng = np.random.default_rng(3)
+    faces = np.asarray(mesh.faces)[rng.permutation(len(mesh.faces))]
+    faces = np.where(rng.uniform(size=(len(faces), 1)) < 0.5, faces[:, [1, 2, 0]], faces)
+    listed_otherwise = trimesh.Trimesh(vertices=mesh.vertices, faces=faces, process=False)
+    np.testing.assert_array_equal(area_samples(mesh, 500, 7), area_samples(listed_otherwise, 500, 7))
+    assert not np.array_equal(area_samples(mesh, 500, 7), area_samples(mesh, 500, 8))  # seeded
+
+
+def test_the_truth_s_samples_are_uniform_by_area_as_trimesh_s_are():
+    """On two triangles of areas 1 : 3 each gets its share (binomial, 5 sigma) and every sample lies
+    in one of them; on a sphere with a bump the first two moments of the samples agree with those of
+    trimesh's own sampler (a second implementation) within 5 standard errors."""
+    import trimesh
+
+    from knitcap.studies.head_fit.subjects import area_samples
+
+    v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [2, 0, 0], [5, 0, 0], [2, 2, 0]], float)
+    two = trimesh.Trimesh(vertices=v, faces=[[0, 1, 2], [3, 4, 5]], process=False)  # areas 0.5, 3
+    n = 20_000
+    p = area_samples(two, n, 0)
+    first = (p[:, 0] >= 0) & (p[:, 1] >= 0) & (p[:, 0] + p[:, 1] <= 1 + 1e-12)
+    second = (p[:, 0] >= 2 - 1e-12) & (p[:, 1] >= -1e-12) & (p[:, 1] <= (5 - p[:, 0]) * 2 / 3 + 1e-12)
+    assert np.all(first | second) and np.all(p[:, 2] == 0)
+    share = 0.5 / 3.5
+    assert abs(first.mean() - share) < 5 * np.sqrt(share * (1 - share) / n)
+    sphere = trimesh.creation.icosphere(4, radius=0.1)
+    sv = np.asarray(sphere.vertices).copy()
+    sv[:, 2] += 0.03 * np.exp(-((sv[:, 0] ** 2 + sv[:, 1] ** 2) / 0.002)) * (sv[:, 2] > 0)
+    bumpy = trimesh.Trimesh(vertices=sv, faces=sphere.faces, process=False)
+    ours = area_samples(bumpy, n, 1)
+    theirs, _ = trimesh.sample.sample_surface(bumpy, n, seed=2)
+    for f in (lambda x: x, lambda x: x**2):
+        a, b = f(ours), f(np.asarray(theirs))
+        se = np.sqrt(a.var(axis=0) / n + b.var(axis=0) / n)
+        assert np.all(np.abs(a.mean(axis=0) - b.mean(axis=0)) < 5 * se)

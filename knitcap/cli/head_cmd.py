@@ -200,6 +200,12 @@ def fit_head_cmd(
         "--outline-weight",
         help="With --back outline: the weight of the outline's mean squared gap (default 0.125).",
     ),
+    no_mirror: bool = typer.Option(
+        False,
+        "--no-mirror",
+        help="Keep the face's symmetry plane as the paper's measure chose it (default: turned about "
+        "the skull's centre by mirroring the nose region).",
+    ),
     generations: int = typer.Option(
         GENERATIONS, "--generations", help="Active-CMA-ES generations (paper: 30)."
     ),
@@ -285,6 +291,7 @@ def fit_head_cmd(
         max_points=max_points,
         seed=seed,
         face_toward=toward,
+        mirror=not no_mirror,
         **back_options(back, outline_weight),
     )
     e = head.ellipsoid
@@ -306,6 +313,12 @@ def fit_head_cmd(
         f"over {fit['n_upper_head_points']} points "
         f"({fit['n_head_points']} head points; {fit['timings_s']['total']:.2f} s)"
     )
+    turned = face.get("mirror")
+    if turned and turned.get("n_points"):
+        print(
+            f"  plane       turned {turned['turn_deg']:+.1f} deg about the skull's centre by mirroring "
+            f"(trimmed mirror distance {turned['score_start_mm']:.2f} -> {turned['score_mm']:.2f} mm)"
+        )
     if face["method"] == "toward":
         _warn(
             f"the face was taken on the word of --face-toward: its confidence {face['confidence']:.2f} is "

@@ -58,6 +58,11 @@ def study_head_fit_cmd(
         "--outline-weight",
         help="With --back outline: the weight of the outline's mean squared gap (default 0.125).",
     ),
+    no_mirror: bool = typer.Option(
+        False,
+        "--no-mirror",
+        help="Population: keep each face's symmetry plane as the paper's measure chose it.",
+    ),
     cache: Path | None = typer.Option(
         None,
         "--cache",
@@ -141,7 +146,7 @@ def study_head_fit_cmd(
         workers=workers,
         scan_path=None if scan_path is None else str(scan_path),
         cache_dir=None if no_cache else str(cache or default_cache_dir()),
-        fit_options={"max_points": max_points, **back_opts},
+        fit_options={"max_points": max_points, **back_opts, "mirror": not no_mirror},
     )
     if settings.placements + settings.away == 0:
         raise KnitcapError("--placements and --away are both 0: there is nothing to fit")

@@ -58,6 +58,12 @@ halfway down it (:func:`_front_end`): on the report population, the fits whose n
 10-19 mm too high with the nose in the data were such fronts (a blunt or flat-fronted nose whose
 profile changes by 1-2 mm over 12 mm of height).
 
+Once a face is chosen, its plane is turned about the skull's centre by mirroring the nose region
+(:mod:`knitcap.head.mirror`, ``mirror=True``), and the nose tip is read again on the turned axis
+(:func:`_mirrored_axis`): the symmetry measure hardly tells the planes through the skull's centre
+apart, since most of a head is close to a sphere. The decision is made before, on the cues of the
+plane as the measure chose it.
+
 A candidate whose tip does not stand out of the surface 21 mm either side at all (``ridge`` <=
 :data:`MIN_RIDGE`: no nose, not even a skull's curve) is never the face, whatever the model scores:
 the quadratic model is fitted where faces are, and beyond them it can extrapolate. Nor is one whose

@@ -23,7 +23,11 @@ where ``M`` mirrors a point across the plane, ``nn`` is its nearest neighbour am
 points and ``n`` that neighbour's surface normal (the least principal axis of its
 :data:`NORMAL_NEIGHBOURS` nearest points). Only the mirror images that the camera would have seen
 count (their mirrored normal within :data:`VISIBLE_DEG` of the ray to the camera): without that,
-a plane turned toward the camera wins by giving more images of the near cheek a partner. The
+a plane turned toward the camera wins by giving more images of the near cheek a partner; and only
+where the camera has a reading along the image's ray (within :data:`RAY_GAP`): a hole in the data
+is no evidence against symmetry, a reading at another depth on that ray is (without this rule,
+the holes of the population's heads turned 6 of the report population's planes by 10-12 degrees,
+4 of them with the nose in the data). The
 trimmed least squares are those of the Trimmed ICP (Chetverikov et al., "The Trimmed Iterative
 Closest Point algorithm", ICPR 2002), applied to a point set and its own mirror image as in
 Combes et al., "Automatic symmetry plane estimation of bilateral objects in point clouds"
@@ -33,8 +37,9 @@ mirrored points and their partners are fixed strides of the face's points, no ra
 
 The pivot, the radius and the trim were chosen on the tuning population (its 355 face fits, the
 face planes' error against the truth; docs/results/head-fit-population.md), against a search over
-both the turn and the shift of the plane (the same objective over 9 cm), which fixed the worst
-planes but turned good ones by 3-8 degrees on the Kinect v1 and the D435.
+both the turn and the shift of the plane (the same objective over 6-9 cm), which fixed the worst
+planes but turned good ones by 3-8 degrees on the Kinect v1 and the D435. A Kinect v1 at 1 m sees
+about 1,000 points within RADIUS of the tip; the search costs about 10 ms.
 """
 
 from __future__ import annotations

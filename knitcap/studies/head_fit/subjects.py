@@ -104,11 +104,26 @@ class Subject:
 
 
 def area_samples(mesh: Any, count: int, seed: int) -> FloatArray:
-    """``count`` points uniform by area on ``mesh`` (seeded)."""
-    import trimesh
-
-    pts, _ = trimesh.sample.sample_surface(mesh, count, seed=seed)
-    return np.asarray(pts, float)
+    """``count`` points uniform by area on ``mesh`` (seeded): a triangle drawn with probability
+    proportional to its area, then a point uniform in it (the parallelogram's two halves folded
+    onto one). The draw depends only on the surface, not on how the mesh lists it: each triangle's
+    corners are put in lexicographic order of their coordinates, and the triangles in lexicographic
+    order of their corners, before the draw. (The truth was drawn by ``trimesh.sample.sample_surface``
+    over the faces in the mesh's order; the order of the faces ``Trimesh.split`` returns differs
+    between trimesh versions, and a scan head's best spheroid RMSD moved by up to 0.09 mm, its
+    ratios by up to 0.035, between two machines that rendered every frame the same.)"""
+    tri = np.asarray(mesh.vertices, float)[np.asarray(mesh.faces, np.intp)]  # (F, 3, 3)
+    corners = np.lexsort((tri[:, :, 2], tri[:, :, 1], tri[:, :, 0]), axis=-1)
+    tri = np.take_along_axis(tri, corners[:, :, None], axis=1)
+    tri = tri[np.lexsort(tri.reshape(len(tri), 9).T[::-1])]
+    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
+    cum = np.cumsum(0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1))
+    rng = np.random.default_rng(seed)
+    face = np.minimum(np.searchsorted(cum, rng.random(count) * cum[-1], side="right"), len(tri) - 1)
+    r = rng.random((count, 2))
+    fold = r.sum(axis=1) > 1.0
+    r[fold] = 1.0 - r[fold]
+    return a[face] + r[:, :1] * (b[face] - a[face]) + r[:, 1:] * (c[face] - a[face])
 
 
 def best_spheroid(points: FloatArray, start: Ellipsoid) -> tuple[Ellipsoid, float]:
