@@ -55,6 +55,38 @@ def test_render_then_fit_writes_the_head_file(rendered, capsys):
                  "--out", str(d / "t.json")]) == 0  # fmt: skip
 
 
+def test_no_mirror_keeps_the_plane_the_measure_chose(rendered, tmp_path, capsys):
+    """By default the head file records the plane's turn about the skull's centre (and fit-head
+    prints it); with --no-mirror it records none, and the plane is the face finder's own."""
+    _, cloud = rendered
+    from knitcap.head.cloud_io import load_cloud
+    from knitcap.head.face import find_face
+    from knitcap.head.pipeline import face_search_points
+    from knitcap.head.segment import segment_head
+
+    outs = {}
+    for flag in ([], ["--no-mirror"]):
+        out = tmp_path / f"h{len(flag)}.json"
+        assert main(["fit-head", str(cloud), "--out", str(out), "--generations", "5", *flag]) == 0
+        outs[bool(flag)] = (json.loads(out.read_text()), capsys.readouterr().out)
+    (on, printed_on), (off, printed_off) = outs[False], outs[True]
+    assert on["face"]["mirror"]["n_points"] > 100 and off["face"]["mirror"] is None
+    assert "about the skull's centre" in printed_on and "about the skull's centre" not in printed_off
+    # the plane --no-mirror writes is the face finder's with mirror=False, found independently here
+    pc = load_cloud(cloud)
+    seg = segment_head(pc.points, pc.viewpoint)
+    face = find_face(face_search_points(pc, seg.head_index, pc.viewpoint)[0], pc.viewpoint, mirror=False)
+
+    def angle_deg(a, b):
+        return float(np.degrees(np.arccos(np.clip(abs(np.asarray(a) @ np.asarray(b)), -1.0, 1.0))))
+
+    # (the head file's plane normal is the fitted ellipsoid's u: the refinement tilts it by < 0.5 deg)
+    n_on = np.asarray(on["symmetry_plane"]["normal"], float)
+    n_off = np.asarray(off["symmetry_plane"]["normal"], float)
+    assert angle_deg(n_off, face.symmetry.normal) < 0.5
+    assert angle_deg(n_on, n_off) == pytest.approx(abs(on["face"]["mirror"]["turn_deg"]), abs=0.5)
+
+
 def test_up_option_and_millimetres(rendered, tmp_path, capsys):
     _, cloud = rendered
     from knitcap.head.cloud_io import read_points
