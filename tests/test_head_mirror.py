@@ -156,6 +156,12 @@ def test_too_few_points_leave_the_plane_as_chosen():
     pts, cam, tip, phi = _face_surface(10.0, 0.001, 0, spacing=0.02)
     res = mirror.refine_symmetry_plane(pts, tip, phi, viewpoint=cam)
     assert res.n_points == 0 and res.phi == phi and res.offset == 0.0
+    # the head file's record stays valid JSON: no NaN where nothing was scored
+    import json
+
+    rec = res.to_dict(phi)
+    assert rec["score_mm"] is None and rec["score_start_mm"] is None and rec["turn_deg"] == 0.0
+    json.dumps(rec, allow_nan=False)
 
 
 @pytest.mark.parametrize(("trim", "clip"), [(0.0, 0.01), (1.5, 0.01), (0.5, 0.0), (0.5, -1.0)])

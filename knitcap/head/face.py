@@ -224,7 +224,7 @@ class FaceResult:
     chosen: int = -1
     #: the refinement of the chosen plane by mirroring (:meth:`knitcap.head.mirror.MirrorPlane.to_dict`),
     #: None where it was not run
-    mirror: dict[str, float | int] | None = None
+    mirror: dict[str, float | int | None] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         best = self.chosen if self.chosen >= 0 else (int(np.argmax(self.scores)) if len(self.scores) else -1)
@@ -858,7 +858,7 @@ def find_face(
 
 def _mirrored_axis(
     points: FloatArray, axis: AxisCandidate, nose: FloatArray, tip_row: int, viewpoint: ArrayLike | None
-) -> tuple[AxisCandidate, FloatArray, dict[str, float | int] | None]:
+) -> tuple[AxisCandidate, FloatArray, dict[str, float | int | None] | None]:
     """The chosen axis with its plane refined by mirroring (:mod:`knitcap.head.mirror`), and the
     nose tip read off the refined axis's profile as :func:`axis_cues` reads it (the profile's
     highest row within :data:`MIRROR_TIP_ROWS` of ``tip_row``, then :func:`_profile_tip`), or, where

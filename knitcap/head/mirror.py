@@ -100,13 +100,19 @@ class MirrorPlane:
     score_start: float
     n_points: int
 
-    def to_dict(self, phi_start: float) -> dict[str, float | int]:
+    def to_dict(self, phi_start: float) -> dict[str, float | int | None]:
+        """The record the head file keeps (lengths mm, the turn in degrees from ``phi_start``; the
+        scores None where too few points were near the tip to score a plane)."""
         turn = (math.degrees(self.phi - phi_start) + 180.0) % 360.0 - 180.0
+
+        def mm(x: float) -> float | None:
+            return 1000 * x if math.isfinite(x) else None
+
         return {
             "turn_deg": turn,
             "shift_mm": 1000 * self.offset,
-            "score_mm": 1000 * self.score,
-            "score_start_mm": 1000 * self.score_start,
+            "score_mm": mm(self.score),
+            "score_start_mm": mm(self.score_start),
             "n_points": self.n_points,
         }
 
