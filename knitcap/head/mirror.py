@@ -38,8 +38,8 @@ mirrored points and their partners are fixed strides of the face's points, no ra
 The pivot, the radius and the trim were chosen on the tuning population (its 355 face fits, the
 face planes' error against the truth; docs/results/head-fit-population.md), against a search over
 both the turn and the shift of the plane (the same objective over 6-9 cm), which fixed the worst
-planes but turned good ones by 3-8 degrees on the Kinect v1 and the D435. A Kinect v1 at 1 m sees
-about 1,000 points within RADIUS of the tip; the search costs about 10 ms.
+planes but turned good ones by 3-8 degrees on the Kinect v1 and the D435. The search is one
+vectorised evaluation of 49 planes x 200 mirrored points, about 10 ms.
 """
 
 from __future__ import annotations
