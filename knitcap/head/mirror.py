@@ -206,11 +206,23 @@ def _scores(
     return np.where(n >= MIN_COUNTED, csum[np.arange(len(ph)), k - 1] / k, clip * clip)
 
 
-def _check(trim: float, clip: float) -> None:
+def _setup(
+    points: ArrayLike,
+    tip: ArrayLike,
+    viewpoint: ArrayLike | None,
+    trim: float,
+    clip: float,
+    radius: float,
+    max_points: int,
+) -> tuple[FloatArray, FloatArray | None, _Mirrored | None]:
+    """The parameters checked, and the tip, the camera and the prepared points as arrays."""
     if not (0.0 < trim <= 1.0):
         raise ValueError(f"trim must be in (0, 1], got {trim}")
     if not clip > 0.0:
         raise ValueError(f"clip must be > 0, got {clip}")
+    t = np.asarray(tip, float)
+    vp = None if viewpoint is None else np.asarray(viewpoint, float)
+    return t, vp, _prepare(np.asarray(points, float), t, radius, max_points, vp)
 
 
 def mirror_scores(
@@ -233,14 +245,11 @@ def mirror_scores(
     mirrored normal lies within ``visible_deg`` of their ray to it count; the smallest ``trim``
     share of those counted is averaged (see the module docstring). ``clip^2`` (the worst) where
     fewer than :data:`MIN_COUNTED` count."""
-    _check(trim, clip)
-    t = np.asarray(tip, float)
     ph = np.atleast_1d(np.asarray(phis, float))
     off = np.atleast_1d(np.asarray(offsets, float))
     if ph.shape != off.shape:
         raise ValueError(f"one offset per angle: got {ph.shape} angles and {off.shape} offsets")
-    vp = None if viewpoint is None else np.asarray(viewpoint, float)
-    m = _prepare(np.asarray(points, float), t, radius, max_points, vp)
+    t, vp, m = _setup(points, tip, viewpoint, trim, clip, radius, max_points)
     if m is None:
         return np.full(len(ph), clip * clip)
     return _scores(m, t, ph, off, vp, trim, clip, visible_deg)
@@ -278,12 +287,9 @@ def refine_symmetry_plane(
     ``phi``), turned by at most ``span_deg``, that minimises the trimmed mirror distance of
     ``points`` (fitting frame, +z up) seen from ``viewpoint`` (None: every mirror image counts)
     (see the module docstring)."""
-    _check(trim, clip)
     if not (math.isfinite(step_deg) and step_deg > 0 and math.isfinite(span_deg) and span_deg >= 0):
         raise ValueError(f"the turns need a step > 0 and a span >= 0 (degrees), got {step_deg}, {span_deg}")
-    t = np.asarray(tip, float)
-    vp = None if viewpoint is None else np.asarray(viewpoint, float)
-    m = _prepare(np.asarray(points, float), t, radius, max_points, vp)
+    t, vp, m = _setup(points, tip, viewpoint, trim, clip, radius, max_points)
     if m is None or len(m.near) < MIN_POINTS:
         return MirrorPlane(float(phi), 0.0, math.nan, math.nan, 0)
     k = math.floor(span_deg / step_deg + 1e-9)
