@@ -19,6 +19,7 @@ the same rules to many sessions at once.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Protocol
@@ -35,6 +36,32 @@ from knitcap.outcome import Outcome, objective
 from knitcap.policy.spline import Policy
 
 FloatArray = NDArray[np.float64]
+
+
+REPLAY_RTOL = 1e-9
+"""How far a replayed candidate may lie from the stored rollout it stands for (:func:`replay_deviation`).
+
+A resume rebuilds the strategy from the last told generation's snapshot and asks it again for the
+open generation; the stored rollouts of that generation must come out again. On the machine that
+wrote the store they do, bit for bit. On another machine, with the same cma and NumPy, they need
+not: the fixture store of ``tests/test_store_compat.py`` (written on 14 Dec 2026) replays within
+1e-14 on an AMD EPYC, most likely because the floating-point kernels that OpenBLAS and NumPy choose
+per CPU round differently (not shown). A different candidate (another strategy, configuration or
+library version) lies about sigma away: sigma0 is pi/8, and a session whose sigma has shrunk below
+1e-6 has long converged. 1e-9 keeps both cases orders of magnitude from the bound. The stored
+controls are kept (they are what was rolled out); the strategy is told its own candidates, which
+are its archive's."""
+
+
+def replay_deviation(stored: FloatArray, replayed: FloatArray) -> float:
+    """max_i |stored_i - replayed_i| / (1 + |stored_i|): the relative rounding difference of two
+    candidates in the box (radians of about 1); inf if their shapes differ or either is not finite."""
+    a, b = np.asarray(stored, dtype=float), np.asarray(replayed, dtype=float)
+    if a.shape != b.shape or not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
+        return math.inf
+    if a.size == 0:
+        return 0.0
+    return float(np.max(np.abs(a - b) / (1.0 + np.abs(a))))
 
 
 @dataclass(frozen=True)
@@ -177,6 +204,10 @@ class GenerationLoop:
         self._batch: list[Slot] = []
         self._coro: Any = None
         self._gen_labels: list[str] = []
+        self.replayed = 0
+        """Stored rollouts matched by the replay of a resume."""
+        self.replay_max_deviation = 0.0
+        """The largest :func:`replay_deviation` among them (0.0 where the replay was bit-exact)."""
 
     # -- bookkeeping ------------------------------------------------------------------------------
     def absorb(self, f: float | None, controls: Any) -> None:
@@ -250,24 +281,23 @@ class GenerationLoop:
             seed = seeds.rollout_seed(self.config.seed, index)
             stored = self._replay.pop((self._batch_no, pos), None)
             if stored is not None:
-                if (
-                    stored.rollout_index != index
-                    or stored.seed != seed
-                    or not np.array_equal(np.asarray(stored.controls, dtype=float), x)
-                ):
+                kept = np.asarray(stored.controls, dtype=float)
+                deviation = replay_deviation(kept, x)
+                if stored.rollout_index != index or stored.seed != seed or not deviation <= REPLAY_RTOL:
                     raise StoreError(
                         f"{self._label} cannot be resumed: rollout {stored.id} differs from the replayed "
-                        "generation (another cma or numpy version?)"
+                        f"generation (relative deviation {deviation:.3g} > {REPLAY_RTOL:g}; another knitcap, "
+                        "cma or numpy version?)"
                     )
-                slot = Slot(
-                    Candidate(stored.id, gen, self._batch_no, pos, index, seed, np.array(x, dtype=float))
-                )
+                self.replay_max_deviation = max(self.replay_max_deviation, deviation)
+                self.replayed += 1
+                slot = Slot(Candidate(stored.id, gen, self._batch_no, pos, index, seed, kept.copy()))
                 if stored.status == "done":
                     slot.f, slot.label = float(stored.f), stored.outcome
                     slot.outcome = Outcome(
                         stored.outcome, float(stored.phi_mean), stored.theta_fail, dict(stored.details or {})
                     )
-                    self.absorb(slot.f, x)
+                    self.absorb(slot.f, kept)
                     self._gen_labels.append(stored.outcome)
                 slots.append(slot)
             else:

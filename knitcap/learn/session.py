@@ -274,6 +274,13 @@ class LearningSession:
         return self._loop.state.stop_reason
 
     @property
+    def replay_deviation(self) -> float:
+        """How far the resume's replay of the open generation lay from its stored rollouts
+        (:func:`knitcap.learn.loop.replay_deviation`, at most ``REPLAY_RTOL``): 0.0 where it was
+        bit-exact, as on the machine that wrote the store, and for a new session."""
+        return self._loop.replay_max_deviation
+
+    @property
     def n_rollouts(self) -> int:
         """Real rollouts reported so far."""
         return self._loop.state.n_done

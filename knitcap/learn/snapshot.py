@@ -15,7 +15,8 @@ Format 1 (stores written before the redesign) was a pickle of ``{"optimizer": Ac
 "surrogate": <the strategy object>}`` with the classes of ``knitcap.learn.surrogate`` and
 ``knitcap.learn.failure_structure``. It is read through the same table, mapping those classes to
 placeholders whose attributes are then moved into today's strategies (the kNN model's points, the
-LQ model, the failure model's rollouts, replayed), so that an old session resumes bit-exactly.
+LQ model, the failure model's rollouts, replayed), so that an old session resumes: bit-exactly on
+a machine that rounds as the writer's did, else within ``knitcap.learn.loop.REPLAY_RTOL``.
 """
 
 from __future__ import annotations
