@@ -162,3 +162,79 @@ def test_batch_bad_input():
         batch_ellipsoid_signed_distance(np.zeros((2, 2, 3)), [[1, 1, 1]])
     with pytest.raises(KnitcapError, match="finite"):
         batch_ellipsoid_signed_distance(np.full((1, 2, 3), np.nan), [[1, 1, 1]])
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), k=st.integers(1, 8), n=st.integers(1, 300), weighted=st.booleans())
+def test_refine_objective_is_the_einsum_and_batch_distance_bit_for_bit(seed, k, n, weighted):
+    """head.refine.mean_squared_distance builds the local coordinates one axis at a time and calls
+    the solver on them; it must give the bits of the (k, n, 3) formulation it replaced."""
+    from knitcap.geometry.ellipsoid import rotation_from_angles
+    from knitcap.head.refine import mean_squared_distance
+
+    rng = np.random.default_rng(seed)
+    pts = rng.normal(0.0, 0.1, (n, 3))
+    centers = rng.normal(0.0, 0.02, (k, 3))
+    rots = np.stack([rotation_from_angles(*rng.uniform(-3, 3, 3)) for _ in range(k)])
+    axes = rng.uniform(0.05, 0.15, (k, 3))
+    w = rng.uniform(0.0, 2.0, n) if weighted else None
+    local = np.einsum("knj,kji->kni", pts[None] - centers[:, None, :], rots)
+    d = batch_ellipsoid_signed_distance(local, axes)
+    want = np.mean(d * d, axis=1) if w is None else (d * d) @ w / np.sum(w)
+    assert np.array_equal(mean_squared_distance(pts, centers, rots, axes, weights=w), want)
+
+
+def _plain_newton(pts, e, iterations=60):
+    """The solver as plain expressions (the version before the in-place iteration), the reference."""
+    y = [np.abs(pts[..., i]) for i in range(3)]  # (k, n) each
+    ei = [e[:, i : i + 1] for i in range(3)]  # (k, 1) each
+    e2 = [x * x for x in ei]
+    ey2 = [(ei[i] * y[i]) ** 2 for i in range(3)]
+    emin2 = np.minimum(np.minimum(e2[0], e2[1]), e2[2])
+    t = np.maximum(np.maximum(ei[0] * y[0] - e2[0], ei[1] * y[1] - e2[1]), ei[2] * y[2] - e2[2])
+    t = np.maximum(t, -emin2 * (1 - 1e-12))  # a lower bound of the root
+    for _ in range(iterations):
+        d0, d1, d2 = t + e2[0], t + e2[1], t + e2[2]
+        q0, q1, q2 = ey2[0] / (d0 * d0), ey2[1] / (d1 * d1), ey2[2] / (d2 * d2)
+        f = q0 + q1 + q2 - 1.0
+        fp = -2.0 * (q0 / d0 + q1 / d1 + q2 / d2)
+        step = np.where((f > 0) & (fp < 0), -f / np.where(fp < 0, fp, -1.0), 0.0)
+        t = t + step
+        if not np.any(step > 1e-15 * np.maximum(1.0, np.abs(t))):
+            break
+    x = []
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for i in range(3):
+            den = t + e2[i]
+            x.append(np.where(den > 0, e2[i] * y[i] / den, 0.0))
+    # Degenerate case (a point on the plane of the smallest axis, deep inside): the root sits at the
+    # bound -min e_i^2 and that coordinate comes from the surface equation.
+    m = np.argmin(e, axis=1)
+    deg = (t + emin2) <= 1e-9 * emin2
+    if np.any(deg):
+        for i in range(3):
+            sel = deg & (m[:, None] == i)
+            if np.any(sel):
+                others = sum((x[j] / ei[j]) ** 2 for j in range(3) if j != i)
+                fill = np.broadcast_to(ei[i], sel.shape) * np.sqrt(np.clip(1.0 - others, 0.0, None))
+                x[i] = np.where(sel, fill, x[i])
+    dist = np.sqrt((y[0] - x[0]) ** 2 + (y[1] - x[1]) ** 2 + (y[2] - x[2]) ** 2)
+    inside = (y[0] / ei[0]) ** 2 + (y[1] / ei[1]) ** 2 + (y[2] / ei[2]) ** 2 < 1.0
+    return np.where(inside, -dist, dist)
+
+
+@settings(max_examples=60, deadline=None)
+@given(axes=st.lists(st.floats(0.02, 0.3), min_size=3, max_size=3), seed=st.integers(0, 2**31 - 1))
+def test_in_place_newton_is_the_plain_expressions_bit_for_bit(axes, seed):
+    rng = np.random.default_rng(seed)
+    pts = rng.normal(0, 0.15, size=(3, 120, 3))
+    pts[:, :15, 0] = 0.0  # on coordinate planes, on an axis, at the centre, deep inside
+    pts[:, 15:25, 2] = 0.0
+    pts[:, 25:30, :2] = 0.0
+    pts[:, 30, :] = 0.0
+    pts[:, 31:50] *= 0.05
+    e = np.array([axes, axes[::-1], [axes[1], axes[0], axes[2]]])
+    with np.errstate(all="ignore"):
+        want = _plain_newton(pts, e)
+        got = batch_ellipsoid_signed_distance(pts, e)
+    assert np.array_equal(got, want, equal_nan=True)

@@ -36,3 +36,34 @@ def test_nearest_point_minimises_the_scaled_radius_along_the_ray(al, be, ga, see
         # q is the local point of the ray at t, and dl the local direction
         assert np.allclose(q[0, j], (origin + t[0, j] * d[j] - center) @ rot, atol=1e-12)
         assert np.allclose(dl[0, j], d[j] @ rot, atol=1e-12)
+
+
+def _einsum_reference(origin, directions, centers, rots, axes, t_max):
+    """The (k, m, 3) formulation by einsum (the version before nearest_on_rays_parts)."""
+    o = np.einsum("kj,kji->ki", np.asarray(origin, float)[None] - centers, rots)
+    d = np.einsum("mj,kji->kmi", np.asarray(directions, float), rots)
+    inv = 1.0 / axes[:, None, :]
+    os_, ds = o[:, None, :] * inv, d * inv
+    t = -np.sum(os_ * ds, axis=2) / np.sum(ds * ds, axis=2)
+    if t_max is not None:
+        t = np.clip(t, 0.0, np.asarray(t_max, float)[None, :])
+    q = o[:, None, :] + t[..., None] * d
+    s = np.linalg.norm(os_ + t[..., None] * ds, axis=2)
+    return t, q, s, d
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 10**6), k=st.integers(1, 9), m=st.integers(1, 400), clip=st.booleans())
+def test_parts_are_the_einsum_formulation_bit_for_bit(seed, k, m, clip):
+    rng = np.random.default_rng(seed)
+    origin = rng.normal(0.0, 0.5, 3)
+    d = rng.normal(0.0, 1.0, (m, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    centers = rng.normal(0.0, 0.05, (k, 3))
+    rots = np.stack([rotation_from_angles(*rng.uniform(-3, 3, 3)) for _ in range(k)])
+    axes = rng.uniform(0.05, 0.15, (k, 3))
+    t_max = rng.uniform(0.1, 1.5, m) if clip else None
+    want = _einsum_reference(origin, d, centers, rots, axes, t_max)
+    got = nearest_on_rays(origin, d, centers, rots, axes, t_max=t_max)
+    for g, w in zip(got, want, strict=True):
+        assert g.shape == w.shape and np.array_equal(g, w)

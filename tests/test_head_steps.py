@@ -253,3 +253,23 @@ def test_refinement_recovers_a_known_spheroid():
     assert res.ellipsoid.a == pytest.approx(0.075, abs=5e-4)
     assert np.allclose(res.ellipsoid.center, truth.center, atol=1e-3)
     assert res.evaluations == 1 + 60 * 8
+
+
+@settings(max_examples=30, deadline=None)
+@given(
+    seed=st.integers(0, 2**31 - 1),
+    n=st.integers(1, 400),
+    n_alpha=st.integers(1, 9),
+    n_shift=st.integers(1, 9),
+)
+def test_cylinder_mse_in_place_is_the_plain_formula_bit_for_bit(seed, n, n_alpha, n_shift):
+    rng = np.random.default_rng(seed)
+    q = rng.normal(0.0, 0.04, (n, 3))
+    alphas = rng.uniform(-0.7, 0.7, n_alpha)
+    shifts = rng.uniform(0.05, 0.11, n_shift)
+    want = np.empty((n_alpha, n_shift))
+    for i, a in enumerate(alphas):
+        across = q[:, 1] * math.cos(a) + q[:, 2] * math.sin(a)
+        dist = np.sqrt(q[None, :, 0] ** 2 + (across[None, :] + shifts[:, None]) ** 2)
+        want[i] = np.mean((dist - 0.08) ** 2, axis=1)
+    assert np.array_equal(cylinder_mse(q, alphas, shifts, 0.08), want)

@@ -35,7 +35,7 @@ counts as zero, so the degenerate branches also take points numerically on a coo
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -224,21 +224,57 @@ def _newton_signed_distance(pts: FloatArray, e: FloatArray, iterations: int) -> 
     t > -min e_i^2 is the root of F(t) = sum_i (e_i y_i / (t + e_i^2))^2 - 1, which is convex and
     decreasing there; Newton's iteration started at the lower bound max_i (e_i y_i - e_i^2) of the
     root increases monotonically to it (6-8 steps in practice)."""
-    y = [np.abs(pts[..., i]) for i in range(3)]  # (k, n) each
+    return newton_signed_distance_parts([pts[..., i] for i in range(3)], e, iterations)
+
+
+def newton_signed_distance_parts(coords: Sequence[FloatArray], e: FloatArray, iterations: int) -> FloatArray:
+    """The unchecked solver of :func:`batch_ellipsoid_signed_distance` on the points' three local
+    coordinates, each a (k, n) array (the form :mod:`knitcap.head.refine` makes them in, without
+    the interleaved (k, n, 3) array): the same operations, hence the same bits."""
+    y = [np.abs(coords[i]) for i in range(3)]  # (k, n) each
     ei = [e[:, i : i + 1] for i in range(3)]  # (k, 1) each
     e2 = [x * x for x in ei]
     ey2 = [(ei[i] * y[i]) ** 2 for i in range(3)]
     emin2 = np.minimum(np.minimum(e2[0], e2[1]), e2[2])
     t = np.maximum(np.maximum(ei[0] * y[0] - e2[0], ei[1] * y[1] - e2[1]), ei[2] * y[2] - e2[2])
     t = np.maximum(t, -emin2 * (1 - 1e-12))  # a lower bound of the root
+    # The iteration, in preallocated buffers (a dozen fewer temporaries per step: about 10 % of the
+    # solver's time): d_i = t + e_i^2, q_i = (e_i y_i)^2 / d_i^2,
+    # f = q0 + q1 + q2 - 1, f' = -2 (q0/d0 + q1/d1 + q2/d2), the step -f/f' where f > 0 and f' < 0,
+    # each operation as written and in its order, so the bits are those of the plain expressions
+    # (tests/test_geometry_distance.py).
+    d = [np.empty_like(t) for _ in range(3)]
+    q = [np.empty_like(t) for _ in range(3)]
+    f, fp, tmp, step = (np.empty_like(t) for _ in range(4))
+    move, falling = np.empty(t.shape, bool), np.empty(t.shape, bool)
     for _ in range(iterations):
-        d0, d1, d2 = t + e2[0], t + e2[1], t + e2[2]
-        q0, q1, q2 = ey2[0] / (d0 * d0), ey2[1] / (d1 * d1), ey2[2] / (d2 * d2)
-        f = q0 + q1 + q2 - 1.0
-        fp = -2.0 * (q0 / d0 + q1 / d1 + q2 / d2)
-        step = np.where((f > 0) & (fp < 0), -f / np.where(fp < 0, fp, -1.0), 0.0)
-        t = t + step
-        if not np.any(step > 1e-15 * np.maximum(1.0, np.abs(t))):
+        for i in range(3):
+            np.add(t, e2[i], out=d[i])
+            np.multiply(d[i], d[i], out=tmp)
+            np.divide(ey2[i], tmp, out=q[i])
+        np.add(q[0], q[1], out=f)
+        f += q[2]
+        f -= 1.0
+        np.divide(q[0], d[0], out=fp)
+        np.divide(q[1], d[1], out=tmp)
+        fp += tmp
+        np.divide(q[2], d[2], out=tmp)
+        fp += tmp
+        fp *= -2.0
+        np.less(fp, 0, out=falling)
+        np.greater(f, 0, out=move)
+        move &= falling
+        np.copyto(tmp, fp)
+        tmp[~falling] = -1.0
+        np.negative(f, out=step)
+        step /= tmp
+        step[~move] = 0.0
+        t += step
+        np.abs(t, out=tmp)
+        np.maximum(tmp, 1.0, out=tmp)
+        tmp *= 1e-15
+        np.greater(step, tmp, out=move)
+        if not move.any():
             break
     x = []
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -261,8 +297,12 @@ def _newton_signed_distance(pts: FloatArray, e: FloatArray, iterations: int) -> 
     return np.where(inside, -dist, dist)
 
 
+#: Newton steps at most (6-8 are taken in practice; the loop stops when no step moves t).
+NEWTON_ITERATIONS = 60
+
+
 def batch_ellipsoid_signed_distance(
-    local_points: ArrayLike, semi_axes: ArrayLike, *, iterations: int = 60
+    local_points: ArrayLike, semi_axes: ArrayLike, *, iterations: int = NEWTON_ITERATIONS
 ) -> FloatArray:
     """Signed distances (negative inside) of ``local_points`` (k, n, 3), batch j given in the frame of
     ellipsoid j with ``semi_axes[j]`` (k, 3): an array (k, n). The batched mirror of

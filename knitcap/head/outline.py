@@ -40,7 +40,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from knitcap.geometry.rays import nearest_on_rays
+from knitcap.geometry.rays import nearest_on_rays_parts
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -82,11 +82,11 @@ class Outline:
         where the ray's point nearest the centre (in scaled coordinates) is not in the upper back
         quarter (local z >= 0: above the centre; local y <= 0: behind it, away from the face)."""
         d = self.ends - self.origin
-        _, q, s, _ = nearest_on_rays(
+        _, q, s, _ = nearest_on_rays_parts(
             self.origin, d / np.linalg.norm(d, axis=1, keepdims=True), centers, rots, axes
         )
-        gap = np.linalg.norm(q, axis=2) * (1.0 - 1.0 / np.maximum(s, 1e-9))
-        return np.where((q[..., 2] >= 0.0) & (q[..., 1] <= 0.0), gap, 0.0)
+        gap = np.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2]) * (1.0 - 1.0 / np.maximum(s, 1e-9))
+        return np.where((q[2] >= 0.0) & (q[1] <= 0.0), gap, 0.0)
 
 
 def virtual_image(

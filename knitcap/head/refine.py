@@ -31,7 +31,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from knitcap.errors import KnitcapError
-from knitcap.geometry.distance import batch_ellipsoid_signed_distance
+from knitcap.geometry.distance import NEWTON_ITERATIONS, newton_signed_distance_parts
 from knitcap.geometry.ellipsoid import Ellipsoid
 from knitcap.head.fit_defaults import GENERATIONS
 from knitcap.head.outline import OUTLINE_CAP, Outline
@@ -94,8 +94,14 @@ def mean_squared_distance(
     """Mean squared distance of ``points`` (n, 3) from each candidate ellipsoid: (k,); with
     ``weights`` (n,), the weighted mean."""
     p = np.asarray(points, float)
-    local = np.einsum("knj,kji->kni", p[None] - centers[:, None, :], rots)
-    d = batch_ellipsoid_signed_distance(local, axes)
+    # the local coordinates l_i = sum_j (p_j - c_j) R_ji one (k, n) array at a time: the operations
+    # of einsum("knj,kji->kni") in its order (the same bits), without its strided (k, n, 3) array
+    rel = [p[None, :, j] - centers[:, j, None] for j in range(3)]
+    local = [
+        rel[0] * rots[:, 0, i, None] + rel[1] * rots[:, 1, i, None] + rel[2] * rots[:, 2, i, None]
+        for i in range(3)
+    ]
+    d = newton_signed_distance_parts(local, axes, NEWTON_ITERATIONS)
     if weights is None:
         return np.mean(d * d, axis=1)
     return (d * d) @ weights / np.sum(weights)

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from knitcap.geometry.rays import nearest_on_rays
+from knitcap.geometry.rays import nearest_on_rays_parts
 
 FloatArray = NDArray[np.float64]
 #: How much each free-space ray counts in the refinement's objective with the no-return rays
@@ -49,8 +49,10 @@ class FreeSpace:
         d_world = self.ends - self.origin  # (m, 3)
         length = np.linalg.norm(d_world, axis=1)
         t_max = np.maximum(length - END_MARGIN, 0.0)
-        _, q, s, _ = nearest_on_rays(self.origin, d_world / length[:, None], centers, rots, axes, t_max=t_max)
-        upper = q[..., 2] >= 0.0
+        _, q, s, _ = nearest_on_rays_parts(
+            self.origin, d_world / length[:, None], centers, rots, axes, t_max=t_max
+        )
+        upper = q[2] >= 0.0
         depth = np.where((s < 1.0) & upper, (1.0 - s) * np.min(axes, axis=1)[:, None], 0.0)
         return depth
 

@@ -257,9 +257,16 @@ def symmetry_candidates(
     c_off = offsets[::coarse]
     c_q = qs[::2]
     meas_c = np.empty((len(c_off), len(c_q)))
+    images: dict[int, RangeImage] = {}  # by the rotation's step k: the fine search meets coarse ones
+
+    def image_at(k: int) -> RangeImage:
+        if k not in images:
+            phi_k = phi_cam + math.radians(step_deg * k)
+            images[k] = range_image(p, phi_k, center=m, cell=cell, half_width=half_width)
+        return images[k]
+
     for i, k in enumerate(c_off):
-        img = range_image(p, phi_cam + math.radians(step_deg * k), center=m, cell=cell, half_width=half_width)
-        meas_c[i] = symmetry_measure(img.depth, c_q)
+        meas_c[i] = symmetry_measure(image_at(int(k)).depth, c_q)
     wrap = "wrap" if 2 * search_deg >= 359.0 else "nearest"
     local = (meas_c == ndimage.minimum_filter(meas_c, size=(3, 3), mode=wrap)) & (meas_c < 1.0)
     cand_c = np.argwhere(local)
@@ -273,7 +280,7 @@ def symmetry_candidates(
         best_c: AxisCandidate | None = None
         for k in range(int(c_off[i]) - coarse + 1, int(c_off[i]) + coarse):
             phi = phi_cam + math.radians(step_deg * k)
-            img = range_image(p, phi, center=m, cell=cell, half_width=half_width)
+            img = image_at(k)
             q_loc = np.arange(int(c_q[j]) - 3, int(c_q[j]) + 4)
             mm = symmetry_measure(img.depth, q_loc)
             jj = int(np.argmin(mm))

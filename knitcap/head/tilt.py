@@ -41,12 +41,22 @@ def cylinder_mse(local: ArrayLike, alphas: ArrayLike, shifts: ArrayLike, radius:
     al = np.asarray(alphas, float)
     sh = np.asarray(shifts, float)
     out = np.empty((len(al), len(sh)))
+    u2 = q[None, :, 0] ** 2  # the squared distance along the axis's normal u: the same for every alpha
+    # one (shifts x points) buffer, worked in place: the arithmetic of
+    # mean((sqrt(u2 + (across + shift)^2) - radius)^2) in its order (the same bits), without five
+    # temporaries of that size per alpha, whose allocation cost more than the arithmetic
+    buf = np.empty((len(sh), len(q)))
     for i, a in enumerate(al):
         # a point's coordinate along v(alpha), across the axis in the symmetry plane; the axis
         # passes ``shift`` behind the nose tip along v(alpha)
         across = q[:, 1] * math.cos(a) + q[:, 2] * math.sin(a)
-        dist = np.sqrt(q[None, :, 0] ** 2 + (across[None, :] + sh[:, None]) ** 2)
-        out[i] = np.mean((dist - radius) ** 2, axis=1)
+        np.add(across[None, :], sh[:, None], out=buf)
+        np.square(buf, out=buf)
+        np.add(u2, buf, out=buf)
+        np.sqrt(buf, out=buf)
+        np.subtract(buf, radius, out=buf)
+        np.square(buf, out=buf)
+        out[i] = np.mean(buf, axis=1)
     return out
 
 
