@@ -166,6 +166,11 @@ class Console:
                     self._attach(*previous)
                 raise
             self.message = f"session {sid} resumed"
+            if session.replay_deviation > 0.0:
+                self.message += (
+                    f"; its open generation replayed within a relative {session.replay_deviation:.2g} "
+                    "of the stored controls, not bit for bit (a store written on another machine?)"
+                )
             return self.state()
 
     def _attach(self, session: Any, head: HeadModel | None) -> None:
