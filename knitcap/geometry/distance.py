@@ -217,20 +217,15 @@ def ellipsoid_signed_distance(local_points: ArrayLike, semi_axes: ArrayLike) -> 
 
 
 # ---------------------------------------------------------------------------------------- batched
-def _newton_signed_distance(pts: FloatArray, e: FloatArray, iterations: int) -> FloatArray:
-    """Unchecked batched solver: ``pts`` (k, n, 3) in each ellipsoid's frame, ``e`` (k, 3).
+def newton_signed_distance_parts(coords: Sequence[FloatArray], e: FloatArray, iterations: int) -> FloatArray:
+    """The unchecked batched solver of :func:`batch_ellipsoid_signed_distance` on the points' three
+    local coordinates, each a (k, n) array in the frame of ellipsoid j with semi-axes ``e[j]`` (the
+    form :mod:`knitcap.head.refine` makes them in, without an interleaved (k, n, 3) array).
 
     For a point y (absolute values) the closest point is x_i = e_i^2 y_i / (t + e_i^2), where
     t > -min e_i^2 is the root of F(t) = sum_i (e_i y_i / (t + e_i^2))^2 - 1, which is convex and
     decreasing there; Newton's iteration started at the lower bound max_i (e_i y_i - e_i^2) of the
     root increases monotonically to it (6-8 steps in practice)."""
-    return newton_signed_distance_parts([pts[..., i] for i in range(3)], e, iterations)
-
-
-def newton_signed_distance_parts(coords: Sequence[FloatArray], e: FloatArray, iterations: int) -> FloatArray:
-    """The unchecked solver of :func:`batch_ellipsoid_signed_distance` on the points' three local
-    coordinates, each a (k, n) array (the form :mod:`knitcap.head.refine` makes them in, without
-    the interleaved (k, n, 3) array): the same operations, hence the same bits."""
     y = [np.abs(coords[i]) for i in range(3)]  # (k, n) each
     ei = [e[:, i : i + 1] for i in range(3)]  # (k, 1) each
     e2 = [x * x for x in ei]
@@ -318,4 +313,4 @@ def batch_ellipsoid_signed_distance(
         )
     if not np.all(np.isfinite(pts)):
         raise KnitcapError("points must be finite (no NaN or inf)")
-    return _newton_signed_distance(pts, e, int(iterations))
+    return newton_signed_distance_parts([pts[..., i] for i in range(3)], e, int(iterations))
