@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from knitcap.geometry.ellipsoid import rotation_from_angles
@@ -14,7 +14,10 @@ angle = st.floats(-3.0, 3.0)
 
 @settings(max_examples=40, deadline=None)
 @given(al=angle, be=angle, ga=angle, seed=st.integers(0, 10**6), clip=st.booleans())
+@example(al=0.0, be=0.0, ga=2.0, seed=455, clip=False)  # a grid step off the minimum by 1.6e-6
 def test_nearest_point_minimises_the_scaled_radius_along_the_ray(al, be, ga, seed, clip):
+    """Against a dense grid of each ray, zoomed in three times between the grid points beside the
+    grid's minimum (the scaled radius is convex along a ray), to a step of about 1e-13 m."""
     rng = np.random.default_rng(seed)
     center = rng.normal(0.0, 0.05, 3)
     rot = rotation_from_angles(al, be, ga)
@@ -27,12 +30,23 @@ def test_nearest_point_minimises_the_scaled_radius_along_the_ray(al, be, ga, see
     for j in range(5):
         hi = t_max[j] if clip else 3.0
         lo = 0.0 if clip else -3.0
+
+        def radius(tt, j=j):
+            pts = origin + np.multiply.outer(tt, d[j])
+            return np.linalg.norm(((pts - center) @ rot) / axes, axis=-1)
+
         ts = np.linspace(lo, hi, 60001)
-        pts = origin + ts[:, None] * d[j]
-        radius = np.linalg.norm(((pts - center) @ rot) / axes, axis=1)
-        k = int(np.argmin(radius))
-        assert abs(s[0, j] - radius[k]) < 1e-6
-        assert abs(t[0, j] - ts[k]) < 1e-3 or abs(radius[k] - s[0, j]) < 1e-9
+        grid = radius(ts)
+        k = int(np.argmin(grid))
+        assert s[0, j] <= grid[k] + 1e-12  # never above the brute force
+        for _ in range(3):  # zoom in: the grid points beside the minimum, 2,001 points between them
+            ts = np.linspace(ts[max(k - 1, 0)], ts[min(k + 1, ts.size - 1)], 2001)
+            grid = radius(ts)
+            k = int(np.argmin(grid))
+        t_ref = float(ts[k])
+        r_ref = float(radius(t_ref))
+        assert abs(s[0, j] - r_ref) < 1e-9
+        assert abs(t[0, j] - t_ref) < 1e-6 or abs(float(radius(t[0, j])) - r_ref) < 1e-12
         # q is the local point of the ray at t, and dl the local direction
         assert np.allclose(q[0, j], (origin + t[0, j] * d[j] - center) @ rot, atol=1e-12)
         assert np.allclose(dl[0, j], d[j] @ rot, atol=1e-12)
