@@ -17,7 +17,7 @@ from knitcap.head.heuristics import initial_ellipsoid
 from knitcap.head.refine import candidate_ellipsoids, refine_ellipsoid
 from knitcap.head.segment import connected_regions, find_table_height, segment_head
 from knitcap.head.symmetry import _masked_ncc, range_image, symmetry_measure
-from knitcap.head.tilt import cylinder_mse, fit_tilt, tilt_frame
+from knitcap.head.tilt import cylinder_mse, fit_tilt, grid_argmin, tilt_frame
 
 RNG = np.random.default_rng(1)
 
@@ -273,3 +273,71 @@ def test_cylinder_mse_in_place_is_the_plain_formula_bit_for_bit(seed, n, n_alpha
         dist = np.sqrt(q[None, :, 0] ** 2 + (across[None, :] + shifts[:, None]) ** 2)
         want[i] = np.mean((dist - 0.08) ** 2, axis=1)
     assert np.array_equal(cylinder_mse(q, alphas, shifts, 0.08), want)
+
+
+def _full_argmin(q, alphas, shifts, radius):
+    mse = cylinder_mse(q, alphas, shifts, radius)
+    i, j = np.unravel_index(int(np.argmin(mse)), mse.shape)
+    return int(i), int(j), float(mse[i, j])
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    seed=st.integers(0, 2**31 - 1),
+    n=st.integers(1, 600),
+    n_alpha=st.integers(1, 90),
+    n_shift=st.integers(1, 40),
+    block_a=st.integers(1, 12),
+    block_s=st.integers(1, 12),
+    face=st.booleans(),
+)
+def test_grid_argmin_is_the_whole_grids_argmin_bit_for_bit(seed, n, n_alpha, n_shift, block_a, block_s, face):
+    """The branch and bound against np.argmin over every cell: the same cell and the same bits, on
+    random points and on noisy patches of a tilted cylinder (where the bound prunes most blocks)."""
+    rng = np.random.default_rng(seed)
+    if face:  # points on a cylinder of radius 0.08 about an axis tilted by alpha0, 0.08 behind the tip
+        alpha0 = rng.uniform(-0.5, 0.5)
+        ang, h = rng.uniform(-0.8, 0.8, n), rng.uniform(-0.05, 0.05, n)
+        u, across = 0.08 * np.sin(ang), 0.08 * (1.0 - np.cos(ang)) - 0.08
+        v = across * math.cos(alpha0) - h * math.sin(alpha0)
+        w = across * math.sin(alpha0) + h * math.cos(alpha0)
+        q = np.stack([u, v, w], axis=1) + rng.normal(0.0, 0.002, (n, 3))
+    else:
+        q = rng.normal(0.0, 0.04, (n, 3))
+    alphas = np.sort(rng.uniform(-0.7, 0.7, n_alpha))
+    shifts = np.sort(rng.uniform(0.05, 0.11, n_shift))
+    want = _full_argmin(q, alphas, shifts, 0.08)
+    assert grid_argmin(q, alphas, shifts, 0.08, block=(block_a, block_s)) == want
+    assert grid_argmin(q, alphas, shifts, 0.08) == want
+
+
+def test_grid_argmin_breaks_ties_as_argmin_does():
+    """Equal cells (a repeated alpha, a repeated shift): the first in C order, as np.argmin."""
+    rng = np.random.default_rng(3)
+    q = rng.normal(0.0, 0.03, (200, 3))
+    alphas = np.repeat(np.radians(np.arange(-40.0, 40.5, 2.0)), 2)
+    shifts = np.repeat(np.arange(0.05, 0.11, 0.002), 3)
+    want = _full_argmin(q, alphas, shifts, 0.08)
+    for block in [(1, 1), (2, 3), (3, 2), (9, 5), (100, 100)]:
+        assert grid_argmin(q, alphas, shifts, 0.08, block=block) == want
+
+
+def test_grid_argmin_on_the_fit_tilt_grid_of_a_cylinder():
+    """fit_tilt's own grid (161 alphas, 61 shifts) on a cylinder patch: the whole grid's cell."""
+    rng = np.random.default_rng(5)
+    ang, h = rng.uniform(-0.8, 0.8, 1500), rng.uniform(-0.06, 0.06, 1500)
+    q = np.stack([0.08 * np.sin(ang), 0.08 * (1 - np.cos(ang)) - 0.08, h], axis=1)
+    q += rng.normal(0.0, 0.003, q.shape)
+    alphas = np.radians(np.arange(-40.0, 40.0 + 1e-9, 0.5))
+    shifts = np.arange(0.05, 0.11 + 1e-12, 0.001)
+    assert grid_argmin(q, alphas, shifts, 0.08) == _full_argmin(q, alphas, shifts, 0.08)
+
+
+def test_grid_argmin_with_a_nan_point_is_argmins_nan_rule():
+    q = np.random.default_rng(1).normal(0.0, 0.03, (50, 3))
+    q[7, 1] = np.nan
+    alphas, shifts = np.linspace(-0.5, 0.5, 21), np.linspace(0.05, 0.11, 13)
+    i, j, v = grid_argmin(q, alphas, shifts, 0.08)
+    assert (i, j) == (0, 0) and math.isnan(v)
+    with pytest.raises(ValueError):
+        grid_argmin(q[:0], alphas, shifts, 0.08)

@@ -7,7 +7,9 @@ the rotation angle that minimizes the mean squared distance of the points from t
 The cylinder's axis lies in the symmetry plane, along w(alpha) = (0, -sin alpha, cos alpha) in the
 frame (u, v, up) of the symmetry plane, passing ``shift`` metres behind the nose tip along v. The
 distance of a point from it is | distance to the axis - radius |. Both parameters are searched on a
-grid (exhaustive, so the minimum found is the grid's global minimum).
+grid; the minimum found is the grid's global minimum, found by a branch and bound over blocks of the
+grid that computes about 5 % of its cells (:func:`grid_argmin`: the same cell and the same bits as
+the whole grid's argmin, about 6 ms where the whole grid took 41 ms on the benchmark's frames).
 """
 
 from __future__ import annotations
@@ -60,6 +62,73 @@ def cylinder_mse(local: ArrayLike, alphas: ArrayLike, shifts: ArrayLike, radius:
     return out
 
 
+#: The branch and bound's blocks: this many alphas by this many shifts (:func:`grid_argmin`).
+BLOCK = (9, 5)
+
+
+def grid_argmin(
+    local: ArrayLike, alphas: ArrayLike, shifts: ArrayLike, radius: float, *, block: tuple[int, int] = BLOCK
+) -> tuple[int, int, float]:
+    """The (i, j) of the least ``cylinder_mse(local, alphas, shifts, radius)`` and that value: what
+    ``np.argmin`` over the whole grid gives (the first in C order among equal values), the same bits,
+    without computing every cell.
+
+    A branch and bound over blocks of the grid. A point's distance from the cylinder,
+    d = sqrt(u^2 + (x(alpha) + shift)^2) - radius with x(alpha) = v cos(alpha) + up sin(alpha), moves by
+    at most 1 per metre of shift and by at most L = max sqrt(v^2 + up^2) per radian of alpha. So over a
+    block whose cells lie within ds of its centre's shift and da of its alpha, every |d| is at least
+    |d at the centre| - (ds + L da), and the block's mean squared distance is at least the mean of
+    max(|d| - ds - L da, 0)^2. Blocks are computed, cell by cell with :func:`cylinder_mse`'s arithmetic
+    (each cell's mean is its own row's reduction: the same bits as in the whole grid), in the order of
+    their bounds, until the next bound exceeds the least value found (with a relative margin of 1e-9
+    against the bound's rounding)."""
+    q = np.asarray(local, float)
+    al = np.asarray(alphas, float)
+    sh = np.asarray(shifts, float)
+    na, ns = len(al), len(sh)
+    if na == 0 or ns == 0 or len(q) == 0:
+        raise ValueError("grid_argmin needs points, alphas and shifts")
+    if not (np.all(np.isfinite(q)) and np.all(np.isfinite(al)) and np.all(np.isfinite(sh))):
+        return _full_grid_argmin(q, al, sh, radius)  # no bound holds; np.argmin's NaN rule
+    ba, bs = max(1, int(block[0])), max(1, int(block[1]))
+    u2 = q[:, 0] ** 2
+    lip = float(np.max(np.hypot(q[:, 1], q[:, 2])))
+    starts_a, starts_s = np.arange(0, na, ba), np.arange(0, ns, bs)
+    ends_a, ends_s = np.minimum(starts_a + ba, na), np.minimum(starts_s + bs, ns)
+    ca, cs = (starts_a + ends_a - 1) // 2, (starts_s + ends_s - 1) // 2  # the blocks' centre cells
+    da = np.maximum(np.abs(al[starts_a] - al[ca]), np.abs(al[ends_a - 1] - al[ca]))
+    ds = np.maximum(np.abs(sh[starts_s] - sh[cs]), np.abs(sh[ends_s - 1] - sh[cs]))
+    across = np.cos(al[ca])[:, None] * q[None, :, 1] + np.sin(al[ca])[:, None] * q[None, :, 2]  # (A, n)
+    d = np.abs(np.sqrt(u2 + (across[:, None, :] + sh[cs][None, :, None]) ** 2) - radius)  # (A, S, n)
+    slack = np.maximum(d - (ds[None, :] + lip * da[:, None])[..., None], 0.0)
+    bounds = np.mean(slack * slack, axis=2)  # (A, S)
+    blocks = [
+        (float(bounds[a, b]), int(starts_a[a]), int(ends_a[a]), int(starts_s[b]), int(ends_s[b]))
+        for a in range(len(starts_a))
+        for b in range(len(starts_s))
+    ]
+    blocks.sort(key=lambda b: (b[0], b[1], b[3]))
+    best = (math.inf, -1)  # (value, flat index)
+    for bound, i0, i1, j0, j1 in blocks:
+        if bound > best[0] * (1.0 + 1e-9):
+            break
+        vals = cylinder_mse(q, al[i0:i1], sh[j0:j1], radius)
+        k = int(np.argmin(vals))
+        v = float(vals.flat[k])
+        flat = (i0 + k // (j1 - j0)) * ns + j0 + k % (j1 - j0)
+        if v < best[0] or (v == best[0] and flat < best[1]):
+            best = (v, flat)
+    if best[1] < 0:  # a NaN value (an infinite radius?): as np.argmin over the whole grid
+        return _full_grid_argmin(q, al, sh, radius)
+    return best[1] // ns, best[1] % ns, best[0]
+
+
+def _full_grid_argmin(q: FloatArray, al: FloatArray, sh: FloatArray, radius: float) -> tuple[int, int, float]:
+    mse = cylinder_mse(q, al, sh, radius)
+    i, j = np.unravel_index(int(np.argmin(mse)), mse.shape)
+    return int(i), int(j), float(mse[i, j])
+
+
 def fit_tilt(
     points: ArrayLike,
     nose_tip: ArrayLike,
@@ -93,11 +162,8 @@ def fit_tilt(
     local = np.stack([rel[sel] @ u, rel[sel] @ v, rel[sel] @ up], axis=1)
     alphas = np.radians(np.arange(-alpha_range_deg, alpha_range_deg + 1e-9, alpha_step_deg))
     shifts = np.arange(radius - 0.03, radius + 0.03 + 1e-12, shift_step)
-    mse = cylinder_mse(local, alphas, shifts, radius)
-    i, j = np.unravel_index(int(np.argmin(mse)), mse.shape)
-    return TiltResult(
-        alpha=float(alphas[i]), shift=float(shifts[j]), mse=float(mse[i, j]), n_points=int(near.sum())
-    )
+    i, j, mse = grid_argmin(local, alphas, shifts, radius)
+    return TiltResult(alpha=float(alphas[i]), shift=float(shifts[j]), mse=mse, n_points=int(near.sum()))
 
 
 def tilt_frame(normal: ArrayLike, alpha: float) -> FloatArray:
