@@ -121,13 +121,8 @@ def learn(
             rec = store.session(store.resolve(resume))
             world_now = _build_world(rec.world, dict(rec.world_params))
             session_obj = LearningSession.resume(store, rec.id, world=world_now)
-            if session_obj.replay_deviation > 0.0:
-                typer.echo(
-                    f"note: the stored rollouts of the open generation replayed within a relative "
-                    f"{session_obj.replay_deviation:.2g} of their controls, not bit for bit (a store "
-                    "written on another machine?); the stored controls are kept",
-                    err=True,
-                )
+            if session_obj.replay_note is not None:
+                typer.echo(f"note: session {rec.id}: {session_obj.replay_note}", err=True)
             result = _run(session_obj, pace=pace, quiet=json_out, db=db)
         finally:
             store.close()

@@ -166,11 +166,8 @@ class Console:
                     self._attach(*previous)
                 raise
             self.message = f"session {sid} resumed"
-            if session.replay_deviation > 0.0:
-                self.message += (
-                    f"; its open generation replayed within a relative {session.replay_deviation:.2g} "
-                    "of the stored controls, not bit for bit (a store written on another machine?)"
-                )
+            if session.replay_note is not None:
+                self.message += f"; {session.replay_note}"
             return self.state()
 
     def _attach(self, session: Any, head: HeadModel | None) -> None:

@@ -281,6 +281,17 @@ class LearningSession:
         return self._loop.replay_max_deviation
 
     @property
+    def replay_note(self) -> str | None:
+        """One line for the operator where the resume's replay was not bit-exact (None where it was):
+        what ``knitcap learn --resume`` prints and the console's message adds."""
+        if self.replay_deviation <= 0.0:
+            return None
+        return (
+            f"its open generation replayed within a relative {self.replay_deviation:.2g} of the stored "
+            "controls, not bit for bit (a store written on another machine?); the stored controls are kept"
+        )
+
+    @property
     def n_rollouts(self) -> int:
         """Real rollouts reported so far."""
         return self._loop.state.n_done
