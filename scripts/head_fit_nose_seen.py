@@ -23,7 +23,11 @@ def main() -> None:
     )
     for path in sys.argv[1:]:
         with open(path, newline="") as fh:
-            rows = [r for r in csv.DictReader(fh) if r["away"] == "False" and r["refused"] == "False"]
+            reader = csv.DictReader(fh)
+            if "nose_readings" not in (reader.fieldnames or ()):
+                print(f"{path} | no nose_readings column (a run from before the column was added): skipped")
+                continue
+            rows = [r for r in reader if r["away"] == "False" and r["refused"] == "False"]
         for name, lo, hi in BANDS:
             g = [r for r in rows if lo <= int(r["nose_readings"]) <= hi]
             nose = [float(r["nose_error_mm"]) for r in g]

@@ -322,7 +322,14 @@ def fit_head_cmd(
     if face["method"] == "toward":
         _warn(
             f"the face was taken on the word of --face-toward: its confidence {face['confidence']:.2f} is "
-            "below the face model's threshold (is the nose in the data? check the fit with --figure)"
+            "below the face model's threshold (is the nose in the data? check the fit with --plot)"
+        )
+    hole = face.get("nose_hole") or {}
+    if hole.get("nose_may_be_hidden"):
+        _warn(
+            f"the face was kept on the word of --face-toward, but the nose may be in a hole of the data "
+            f"(the camera saw nothing up to {hole['hidden_ahead_mm']:.0f} mm ahead of the nose tip found): "
+            "check the fit with --plot, or fuse several frames"
         )
     if fit.get("outline_rays"):
         print(f"  outline     {fit['outline_rays']} rays graze the head (--back outline)")

@@ -44,16 +44,17 @@ def pinhole_ray_map(
     viewpoint: ArrayLike,
     *,
     rng: np.random.Generator,
+    n_fit: int = 3000,
 ) -> FloatArray | None:
     """The 3 x 3 matrix M with the ray of pixel (row, col) along M @ [col, row, 1], fitted to up to
-    3,000 valid pixels (``points`` in the fitting frame, ``pixels`` their flat indices in the
+    ``n_fit`` valid pixels (``points`` in the fitting frame, ``pixels`` their flat indices in the
     ``shape`` image) by the direct linear transform (Hartley & Zisserman §4.1), or None when the
     pixels' rays do not follow one pinhole camera at ``viewpoint``."""
     p = np.asarray(points, float)
     idx = np.asarray(pixels, np.int64)
     if len(p) < 50:
         return None
-    take = rng.choice(len(p), size=min(3000, len(p)), replace=False)
+    take = rng.choice(len(p), size=min(n_fit, len(p)), replace=False)
     d = p[take] - np.asarray(viewpoint, float)
     norm = np.linalg.norm(d, axis=1)
     if np.any(norm < 1e-9):
@@ -68,8 +69,13 @@ def pinhole_ray_map(
     a1 = np.concatenate([zeros, -d[:, 2:3] * x, d[:, 1:2] * x], axis=1)
     a2 = np.concatenate([d[:, 2:3] * x, zeros, -d[:, 0:1] * x], axis=1)
     a3 = np.concatenate([-d[:, 1:2] * x, d[:, 0:1] * x, zeros], axis=1)
-    _, _, vt = np.linalg.svd(np.concatenate([a1, a2, a3]), full_matrices=False)
-    m = vt[-1].reshape(3, 3)
+    # M's entries span the null space of that system: the eigenvector of its 9 x 9 normal matrix
+    # with the least eigenvalue. The normal matrix is summed by einsum rather than by BLAS, and
+    # decomposed at 9 x 9: an SVD of the whole system ran on OpenBLAS's threads, which then spin on
+    # after the call (0.1 s of another core's CPU a fit, measured by scripts/head_fit_digest.py)
+    a = np.concatenate([a1, a2, a3])
+    _, vecs = np.linalg.eigh(np.einsum("ij,ik->jk", a, a))
+    m = vecs[:, 0].reshape(3, 3)
     ray = x @ m.T
     if np.mean(np.einsum("ij,ij->i", ray, d)) < 0:
         m = -m
@@ -80,6 +86,16 @@ def pinhole_ray_map(
         return None
     scale = np.array([[s, 0.0, -shape[1] / 2 * s], [0.0, s, -shape[0] / 2 * s], [0.0, 0.0, 1.0]])
     return m @ scale
+
+
+def head_image_region(box: NDArray[np.bool_], close_px: int) -> NDArray[np.bool_]:
+    """The head's image region: its pixels ``box`` (an image crop with at least ``close_px`` + 1
+    pixels of room about them) closed by ``close_px`` pixels, so that the notches lost data cuts
+    into the outline are inside, and with its holes filled (lost data inside the head)."""
+    from scipy import ndimage
+
+    region = ndimage.binary_closing(box, iterations=close_px, border_value=0) | box
+    return np.asarray(ndimage.binary_fill_holes(region), bool)
 
 
 def no_return_rays(
@@ -121,10 +137,7 @@ def no_return_rays(
     pad = band_px + close_px + 1
     r0, r1 = max(int(hr.min()) - pad, 0), min(int(hr.max()) + pad + 1, shape[0])
     c0, c1 = max(int(hc.min()) - pad, 0), min(int(hc.max()) + pad + 1, shape[1])
-    box = head[r0:r1, c0:c1]
-    # close notches in the outline (lost data at the rim) before filling the holes
-    region = ndimage.binary_closing(box, iterations=close_px, border_value=0) | box
-    region = ndimage.binary_fill_holes(region)
+    region = head_image_region(head[r0:r1, c0:c1], close_px)
     near = ndimage.binary_dilation(region, iterations=margin_px)
     band = ndimage.binary_dilation(near, iterations=max(band_px - margin_px, 1))
     free = ~valid[r0:r1, c0:c1] & band & ~near

@@ -38,6 +38,7 @@ from knitcap.head.footprint import (
 from knitcap.head.heuristics import initial_ellipsoid
 from knitcap.head.model import HeadModel
 from knitcap.head.no_return import no_return_rays
+from knitcap.head.nose_hole import MAX_HIDDEN_AHEAD, NoseHole, nose_hole
 from knitcap.head.outline import OUTLINE_CAP, OUTLINE_WEIGHT, outline_rays
 from knitcap.head.prior import ProportionPrior
 from knitcap.head.refine import refine_ellipsoid
@@ -97,6 +98,7 @@ def fit_head(
     flying_jump: float | None = FLYING_JUMP,
     veil_deg: float | None = VEIL_DEG,
     mirror: bool = True,
+    max_hidden_ahead: float | None = MAX_HIDDEN_AHEAD,
 ) -> HeadModel:
     """Fit the head ellipsoid to one depth cloud (paper §III). ``cloud`` is a :class:`PointCloud`
     or an (n x 3 / H x W x 3) array in metres with +z up; ``viewpoint`` overrides the cloud's
@@ -121,6 +123,10 @@ def fit_head(
     within that angle of the viewing ray (:func:`face_search_points`; None: every head point).
     ``mirror``: refine the face's symmetry plane by mirroring its points once the face is chosen
     (:mod:`knitcap.head.mirror`; on by default).
+    ``max_hidden_ahead``: refuse a face whose nose may be in a hole of the data, where the camera
+    saw nothing this far (m) or more ahead of the nose tip found (:mod:`knitcap.head.nose_hole`;
+    an organised cloud with the camera's position known; None: checked and recorded, never
+    refused; with ``face_toward`` never refused either, the user's word standing).
     The silhouette and the outline need the camera's position: without a known
     viewpoint neither is used."""
     t_start = time.perf_counter()
@@ -130,6 +136,8 @@ def fit_head(
         raise KnitcapError(f"the flying-pixel jump must be finite and > 0 (m), got {flying_jump}")
     if veil_deg is not None and not (math.isfinite(veil_deg) and 0.0 < veil_deg < 90.0):
         raise KnitcapError(f"the veil angle must be in (0, 90) degrees, got {veil_deg}")
+    if max_hidden_ahead is not None and not (math.isfinite(max_hidden_ahead) and max_hidden_ahead > 0):
+        raise KnitcapError(f"the hidden-nose distance must be finite and > 0 (m), got {max_hidden_ahead}")
     pc = cloud if isinstance(cloud, PointCloud) else cloud_from_points(cloud)
     vp = pc.viewpoint if viewpoint is None else np.asarray(viewpoint, float)
     pts = pc.points
@@ -148,6 +156,21 @@ def fit_head(
     face = find_face(face_pts, vp if known else None, face_toward=toward, mirror=mirror)
     sym = face.symmetry
     timings["symmetry"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    hole = NoseHole(checked=False)
+    if known:
+        hole = nose_hole(
+            pts, pc.pixels, pc.image_shape, seg.head_index, vp, sym.nose_tip, sym.normal, sym.v,
+            rng=np.random.default_rng([seed, 4]),
+            max_hidden_ahead=MAX_HIDDEN_AHEAD if max_hidden_ahead is None else max_hidden_ahead,
+        )  # fmt: skip
+    timings["nose_hole"] = time.perf_counter() - t
+    if hole.nose_may_be_hidden and max_hidden_ahead is not None and face_toward is None:
+        raise KnitcapError(
+            f"{hole.message()}; fuse several frames (fit-head F1 F2 ...), capture again, or give "
+            "--face-toward X,Y,Z to fit it anyway"
+        )
 
     t = time.perf_counter()
     tilt = fit_tilt(head, sym.nose_tip, sym.normal)
@@ -209,7 +232,7 @@ def fit_head(
     plane_normal = ell_fit.u
     extra: dict[str, Any] = {
         "units": "m",
-        "face": face.to_dict(),
+        "face": {**face.to_dict(), "nose_hole": hole.to_dict()},
         "rmsd_upper_head": rmsd,
         "rmsd_history": [float(x) for x in ref.rmsd_history],
         "initial": init_back.to_dict(),
