@@ -6,7 +6,7 @@ deformations, 4 face placements each, the three sensors; the installed face mode
 seed 0), every frame with, besides its own holes, a hole of 4-12 px radius centred within half its
 radius of the true nose's pixel (probability 0.3, ``mode`` 1) or one 20-45 mm from the true nose
 that does not cover its pixel (probability 0.3, ``mode`` 2), or none (``mode`` 0), all seeded.
-Each frame is fitted with the check recorded but not refusing (``max_hidden_ahead=None``), and the
+Each frame is fitted with the check recorded but not refusing (the default), and the
 check is run again on the fit's own inputs with other settings (``VARIANTS``).
 
 ``table OUT.json ...``: per setting and threshold, the fits that are wrong (nose > 10 mm or
@@ -101,7 +101,7 @@ def _head(task: tuple[int, int]) -> list[dict[str, Any]]:
             seen.clear()
             try:
                 pc = cloud_from_points(cloud, viewpoint=frame.viewpoint, source=subject.name)
-                head = pipeline.fit_head(pc, seed=pl.seed % 2**31 + 1, max_hidden_ahead=None)
+                head = pipeline.fit_head(pc, seed=pl.seed % 2**31 + 1)
             except KnitcapError as exc:
                 rec.update(refused=True, reason=str(exc))
                 rows.append(rec)

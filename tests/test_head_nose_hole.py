@@ -132,22 +132,22 @@ def test_a_clean_face_is_checked_and_kept(scene):
     assert json.loads(json.dumps(hole)) == hole  # the head file carries it
 
 
-def test_a_hole_over_the_nose_is_refused_in_one_line_that_says_what_to_do(scene):
+def test_a_hole_over_the_nose_is_recorded_and_refused_on_request_in_one_line(scene):
     centre, radius = _places(scene.head_truth)["nose"]
     pts = _holed(scene, centre, radius)
     pc = cloud_from_points(pts, viewpoint=scene.frame.viewpoint)
+    # by default the fit is there, and the record says what the camera did not see: here the nose
+    # found is off by more than the 10 mm target
+    head = fit_head(pc)
+    hole = head.extra["face"]["nose_hole"]
+    assert hole["checked"] and hole["nose_may_be_hidden"] and hole["hidden_ahead_mm"] >= 15.0
+    assert np.linalg.norm(head.nose_tip - scene.head_truth.nose_tip) > 0.010
     with pytest.raises(KnitcapError, match="the nose may be in a hole of the data") as err:
-        fit_head(pc)
+        fit_head(pc, refuse_hidden_nose=True)
     msg = str(err.value)
     assert "\n" not in msg and "--face-toward" in msg and "fuse several frames" in msg
-    # without the refusal the fit is there, with the nose off by more than the 10 mm target: the
-    # refusal is what keeps that wrong nose out of the trajectories
-    head = fit_head(pc, max_hidden_ahead=None)
-    hole = head.extra["face"]["nose_hole"]
-    assert hole["nose_may_be_hidden"] and hole["hidden_ahead_mm"] >= 20.0
-    assert np.linalg.norm(head.nose_tip - scene.head_truth.nose_tip) > 0.010
-    # the user's word that the face looks that way keeps it, and the record says what was seen
-    kept = fit_head(pc, face_toward=scene.head_truth.ellipsoid.v)
+    # the user's word that the face looks that way keeps it, and the record still says what was seen
+    kept = fit_head(pc, face_toward=scene.head_truth.ellipsoid.v, refuse_hidden_nose=True)
     assert kept.extra["face"]["nose_hole"]["nose_may_be_hidden"]
 
 
@@ -185,22 +185,52 @@ def test_an_impossible_distance_is_a_clear_error(scene, bad):
         fit_head(cloud_from_points(scene.frame.points, viewpoint=scene.frame.viewpoint), max_hidden_ahead=bad)
 
 
-def test_fit_head_refuses_a_nose_in_a_hole_on_the_command_line(scene, tmp_path):
+def test_fit_head_warns_of_a_nose_in_a_hole_and_refuses_it_on_request(scene, tmp_path):
     centre, radius = _places(scene.head_truth)["nose"]
     cloud = tmp_path / "holed.npy"
     np.save(cloud, _holed(scene, centre, radius))  # organised: H x W x 3, NaN where no reading
     vp = ",".join(f"{x:.6f}" for x in scene.frame.viewpoint)
     base = [sys.executable, "-m", "knitcap", "fit-head", str(cloud), "--viewpoint", vp]
-    run = subprocess.run([*base, "--out", str(tmp_path / "h.json")], capture_output=True, text=True)
-    assert run.returncode != 0 and "Traceback" not in run.stderr
-    lines = [x for x in run.stderr.splitlines() if x.strip()]
+    warned = subprocess.run([*base, "--out", str(tmp_path / "w.json")], capture_output=True, text=True)
+    assert warned.returncode == 0, warned.stderr
+    assert "warning: the nose may be in a hole of the data" in warned.stderr
+    assert "--refuse-hidden-nose" in warned.stderr
+    saved = json.loads((tmp_path / "w.json").read_text())
+    assert saved["face"]["nose_hole"]["nose_may_be_hidden"] is True
+    refused = subprocess.run(
+        [*base, "--refuse-hidden-nose", "--out", str(tmp_path / "r.json")], capture_output=True, text=True
+    )
+    assert refused.returncode != 0 and "Traceback" not in refused.stderr
+    lines = [x for x in refused.stderr.splitlines() if x.strip()]
     assert len(lines) == 1 and "the nose may be in a hole of the data" in lines[0]
-    assert not (tmp_path / "h.json").exists()
+    assert not (tmp_path / "r.json").exists()
     v = ",".join(f"{x:.6f}" for x in scene.head_truth.ellipsoid.v)
     kept = subprocess.run(
-        [*base, "--face-toward", v, "--out", str(tmp_path / "k.json")], capture_output=True, text=True
+        [*base, "--refuse-hidden-nose", "--face-toward", v, "--out", str(tmp_path / "k.json")],
+        capture_output=True,
+        text=True,
     )
     assert kept.returncode == 0, kept.stderr
     assert "the nose may be in a hole of the data" in kept.stderr
-    saved = json.loads((tmp_path / "k.json").read_text())
-    assert saved["face"]["nose_hole"]["nose_may_be_hidden"] is True
+    assert json.loads((tmp_path / "k.json").read_text())["face"]["nose_hole"]["nose_may_be_hidden"] is True
+
+
+def test_fusing_frames_fills_the_hole_as_the_refusal_advises():
+    # three frames of the same head (noise seeds 1-3), the hole over the nose in one of them: the
+    # fused cloud (a pixel kept where half its frames have a reading) sees the nose again
+    from knitcap.head.fusion import fuse_frames
+
+    frames = [
+        render_scene(mannequin_mesh(table=True), yaw_deg=0.0, seed=k, head_truth=mannequin_head_model())
+        for k in (1, 2, 3)
+    ]
+    truth = frames[0].head_truth
+    centre, radius = _places(truth)["nose"]
+    holed = _holed(frames[0], centre, radius)
+    vp = frames[0].frame.viewpoint
+    with pytest.raises(KnitcapError, match="the nose may be in a hole"):
+        fit_head(cloud_from_points(holed, viewpoint=vp), refuse_hidden_nose=True)
+    fused = fuse_frames([holed, frames[1].frame.points, frames[2].frame.points])
+    head = fit_head(cloud_from_points(fused, viewpoint=vp), refuse_hidden_nose=True)
+    assert not head.extra["face"]["nose_hole"]["nose_may_be_hidden"]
+    assert np.linalg.norm(head.nose_tip - truth.nose_tip) < 0.010

@@ -206,6 +206,11 @@ def fit_head_cmd(
         help="Keep the face's symmetry plane as the paper's measure chose it (default: turned about "
         "the skull's centre by mirroring the nose region).",
     ),
+    refuse_hidden_nose: bool = typer.Option(
+        False,
+        "--refuse-hidden-nose",
+        help="Refuse a face whose nose may be in a hole of the data (default: fit it and warn).",
+    ),
     generations: int = typer.Option(
         GENERATIONS, "--generations", help="Active-CMA-ES generations (paper: 30)."
     ),
@@ -292,6 +297,7 @@ def fit_head_cmd(
         seed=seed,
         face_toward=toward,
         mirror=not no_mirror,
+        refuse_hidden_nose=refuse_hidden_nose,
         **back_options(back, outline_weight),
     )
     e = head.ellipsoid
@@ -327,9 +333,10 @@ def fit_head_cmd(
     hole = face.get("nose_hole") or {}
     if hole.get("nose_may_be_hidden"):
         _warn(
-            f"the face was kept on the word of --face-toward, but the nose may be in a hole of the data "
-            f"(the camera saw nothing up to {hole['hidden_ahead_mm']:.0f} mm ahead of the nose tip found): "
-            "check the fit with --plot, or fuse several frames"
+            f"the nose may be in a hole of the data (the camera saw nothing up to "
+            f"{hole['hidden_ahead_mm']:.0f} mm ahead of the nose tip found): check the fit with --plot, "
+            "or fuse several frames"
+            + ("" if toward is not None else "; --refuse-hidden-nose refuses such a face")
         )
     if fit.get("outline_rays"):
         print(f"  outline     {fit['outline_rays']} rays graze the head (--back outline)")

@@ -63,6 +63,11 @@ def study_head_fit_cmd(
         "--no-mirror",
         help="Population: keep each face's symmetry plane as the paper's measure chose it.",
     ),
+    refuse_hidden_nose: bool = typer.Option(
+        False,
+        "--refuse-hidden-nose",
+        help="Population: refuse a face whose nose may be in a hole of the data (fit-head's option).",
+    ),
     cache: Path | None = typer.Option(
         None,
         "--cache",
@@ -146,7 +151,12 @@ def study_head_fit_cmd(
         workers=workers,
         scan_path=None if scan_path is None else str(scan_path),
         cache_dir=None if no_cache else str(cache or default_cache_dir()),
-        fit_options={"max_points": max_points, **back_opts, "mirror": not no_mirror},
+        fit_options={
+            "max_points": max_points,
+            **back_opts,
+            "mirror": not no_mirror,
+            **({"refuse_hidden_nose": True} if refuse_hidden_nose else {}),
+        },
     )
     if settings.placements + settings.away == 0:
         raise KnitcapError("--placements and --away are both 0: there is nothing to fit")

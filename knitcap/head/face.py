@@ -90,8 +90,8 @@ a nose is taken below the threshold too (``method`` ``"toward"``, its confidence
 it, a face whose nose lies in a hole of the data is refused like a head turned away (the study's
 faces refused on the report population: on 8 of 14 the sensor had no reading within 2 cm of the
 true tip), and the refusal says both; with it, those 14 were fitted (docs/head-model.md). Only
-where no candidate about the given direction has a nose is the fit refused. A face that is found
-while its nose may lie in a hole is refused after this step (:mod:`knitcap.head.nose_hole`).
+where no candidate about the given direction has a nose is the fit refused. Whether the nose of the face
+found may lie in a hole is checked after this step (:mod:`knitcap.head.nose_hole`).
 """
 
 from __future__ import annotations

@@ -15,9 +15,12 @@ the face's symmetry plane (a nose lies on it) and measures how far ahead of the 
 the face's direction and within :data:`HEIGHT_BAND` of its height, such a hidden point of the plane
 lies: ``hidden_ahead``. A nose stands 10-30 mm out of the face. Where a hidden point lies more than
 :data:`MAX_HIDDEN_AHEAD` ahead of the tip found (and no more than :data:`AHEAD_REACH`: further out
-is air in front of the face, not a nose), a nose could stand there unseen, and
-:func:`knitcap.head.pipeline.fit_head` refuses the fit with a line that says so (or, given
-``face_toward``, the user's word that the face is there, keeps it and records the hole).
+is air in front of the face, not a nose), a nose could stand there unseen. Every fit records what
+the check found (the head file's ``face.nose_hole``) and ``fit-head`` warns;
+``fit_head(..., refuse_hidden_nose=True)`` (``fit-head --refuse-hidden-nose``) refuses such a face
+with a line that says so, unless ``face_toward`` gives the user's word that the face is there. The
+refusal is not the default: on the three report populations it refused 30 faces, of which only 8
+had been fitted wrong (the figures below).
 
 The holes are the pixels without a reading inside the head's image region
 (:func:`knitcap.head.no_return.head_image_region`: the head's pixels closed by :data:`CLOSE_PX`,
@@ -36,9 +39,12 @@ centred within half its radius of the true nose's pixel and with probability 0.3
 ``table``). With these settings (the median ring, 30 mm, a 4 mm slab, 15 mm) the check refused
 116 of the 146 wrong fits there (nose > 10 mm or heading > 5 degrees off) and 68 of the 785 right
 ones: none of the 404 with only the frames' own holes, 58 of the 75 with a hole over the nose
-(whose tip the finder happened to get within 10 mm), 10 of the 306 with a hole beside it. The
-figures, and what the check did on the report populations, are in
-docs/results/head-fit-population.md, "Noses in a hole".
+(whose tip the finder happened to get within 10 mm), 10 of the 306 with a hole beside it. On the
+report populations (``knitcap study head-fit --population --refuse-hidden-nose --seed 0 / 1 / 2``)
+the faces whose nose lies in a natural hole were mostly fitted right, and the refusal took 22
+right fits with 8 wrong ones, while the worst fits (a plane found 10-27 degrees off beside a nose
+in a hole, a tip found 15 mm above a hidden one) were not ahead of anything hidden. The figures
+are in docs/results/head-fit-population.md, "Noses in a hole".
 """
 
 from __future__ import annotations

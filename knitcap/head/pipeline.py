@@ -98,7 +98,8 @@ def fit_head(
     flying_jump: float | None = FLYING_JUMP,
     veil_deg: float | None = VEIL_DEG,
     mirror: bool = True,
-    max_hidden_ahead: float | None = MAX_HIDDEN_AHEAD,
+    refuse_hidden_nose: bool = False,
+    max_hidden_ahead: float = MAX_HIDDEN_AHEAD,
 ) -> HeadModel:
     """Fit the head ellipsoid to one depth cloud (paper §III). ``cloud`` is a :class:`PointCloud`
     or an (n x 3 / H x W x 3) array in metres with +z up; ``viewpoint`` overrides the cloud's
@@ -123,10 +124,12 @@ def fit_head(
     within that angle of the viewing ray (:func:`face_search_points`; None: every head point).
     ``mirror``: refine the face's symmetry plane by mirroring its points once the face is chosen
     (:mod:`knitcap.head.mirror`; on by default).
-    ``max_hidden_ahead``: refuse a face whose nose may be in a hole of the data, where the camera
-    saw nothing this far (m) or more ahead of the nose tip found (:mod:`knitcap.head.nose_hole`;
-    an organised cloud with the camera's position known; None: checked and recorded, never
-    refused; with ``face_toward`` never refused either, the user's word standing).
+    The face found is checked for a nose hidden in a hole of the data (:mod:`knitcap.head.nose_hole`;
+    an organised cloud with the camera's position known): the camera saw nothing ``max_hidden_ahead``
+    (m) or more ahead of the nose tip found, where a nose could stand. The check is recorded in
+    ``extra["face"]["nose_hole"]``; ``refuse_hidden_nose`` also refuses such a face (off by default:
+    on the report populations it refused more right fits than wrong ones; never with
+    ``face_toward``, the user's word standing).
     The silhouette and the outline need the camera's position: without a known
     viewpoint neither is used."""
     t_start = time.perf_counter()
@@ -136,7 +139,7 @@ def fit_head(
         raise KnitcapError(f"the flying-pixel jump must be finite and > 0 (m), got {flying_jump}")
     if veil_deg is not None and not (math.isfinite(veil_deg) and 0.0 < veil_deg < 90.0):
         raise KnitcapError(f"the veil angle must be in (0, 90) degrees, got {veil_deg}")
-    if max_hidden_ahead is not None and not (math.isfinite(max_hidden_ahead) and max_hidden_ahead > 0):
+    if not (math.isfinite(max_hidden_ahead) and max_hidden_ahead > 0):
         raise KnitcapError(f"the hidden-nose distance must be finite and > 0 (m), got {max_hidden_ahead}")
     pc = cloud if isinstance(cloud, PointCloud) else cloud_from_points(cloud)
     vp = pc.viewpoint if viewpoint is None else np.asarray(viewpoint, float)
@@ -162,11 +165,10 @@ def fit_head(
     if known:
         hole = nose_hole(
             pts, pc.pixels, pc.image_shape, seg.head_index, vp, sym.nose_tip, sym.normal, sym.v,
-            rng=np.random.default_rng([seed, 4]),
-            max_hidden_ahead=MAX_HIDDEN_AHEAD if max_hidden_ahead is None else max_hidden_ahead,
+            rng=np.random.default_rng([seed, 4]), max_hidden_ahead=max_hidden_ahead,
         )  # fmt: skip
     timings["nose_hole"] = time.perf_counter() - t
-    if hole.nose_may_be_hidden and max_hidden_ahead is not None and face_toward is None:
+    if hole.nose_may_be_hidden and refuse_hidden_nose and face_toward is None:
         raise KnitcapError(
             f"{hole.message()}; fuse several frames (fit-head F1 F2 ...), capture again, or give "
             "--face-toward X,Y,Z to fit it anyway"
