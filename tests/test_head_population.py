@@ -87,6 +87,9 @@ def test_small_population_study_writes_consistent_tables(small_study):
         assert s["max_nose_mm"] == pytest.approx(max(float(r["nose_error_mm"]) for r in mine))
     assert "| kinect1 |" in text and "| d435 |" in text
     assert all(isinstance(r["nose_readings"], int) and r["nose_readings"] >= 0 for r in result["rows"])
+    fitted = [r for r in result["rows"] if not r["refused"]]
+    assert fitted and all(isinstance(r["nose_hidden"], bool) for r in fitted)  # the fit's warning, recorded
+    assert "warned: nose may be hidden" in text
     for r in result["rows"]:
         if not r["refused"]:
             assert r["ratio"] == pytest.approx(r["rmsd_true_mm"] / r["best_rmsd_mm"])
@@ -228,6 +231,27 @@ def test_the_sensor_summary_splits_the_nose_error_by_whether_the_nose_was_in_the
     )
     assert s["max_nose_mm"] == 30.0 and s["nose_over_10mm"] == 2
     assert s["fitted_nose_seen"] == 3 and s["max_nose_mm_seen"] == 12.0 and s["nose_over_10mm_seen"] == 1
+
+
+def test_the_sensor_summary_counts_the_fits_warned_that_the_nose_may_be_hidden():
+    """Of the fits with ``nose_hidden`` (the fit's warning, knitcap.head.nose_hole), how many are
+    wrong (nose > 10 mm or heading > 5 degrees), and how many wrong ones were not warned; a run
+    without the column has none warned."""
+
+    def fit(nose: float, heading: float, warned: bool | None) -> dict:
+        r = {
+            "sensor": "k", "away": False, "yaw_deg": 0.0, "refused": False, "ratio": 1.1,
+            "nose_error_mm": nose, "heading_error_deg": heading, "rmsd_true_mm": 3.0, "cpu_s": 0.3,
+        }  # fmt: skip
+        if warned is not None:
+            r["nose_hidden"] = warned
+        return r
+
+    rows = [fit(4.0, 1.0, True), fit(12.0, 1.0, True), fit(3.0, 7.0, False), fit(25.0, 2.0, None)]
+    s = sensor_summary(rows, "k")
+    assert s["nose_hidden_warned"] == 2 and s["nose_hidden_warned_wrong"] == 1 and s["wrong_not_warned"] == 2
+    s = sensor_summary([fit(25.0, 2.0, None)], "k")
+    assert s["nose_hidden_warned"] == 0 and s["wrong_not_warned"] == 1
 
 
 def test_the_truth_s_samples_depend_on_the_surface_not_on_how_the_mesh_lists_it():

@@ -44,6 +44,10 @@ def sensor_summary(rows: list[dict[str, Any]], sensor: str) -> dict[str, Any]:
     nose = np.array([r["nose_error_mm"] for r in fitted])
     seen = np.array([r.get("nose_readings", NOSE_SEEN_READINGS) >= NOSE_SEEN_READINGS for r in fitted], bool)
     head = np.array([r["heading_error_deg"] for r in fitted])
+    # the fits warned that the nose may be in a hole (a run without the column: none), and how many
+    # of those, and of the others, are wrong (nose or heading beyond its target)
+    warned = np.array([bool(r.get("nose_hidden", False)) for r in fitted], bool)
+    wrong = (nose > TARGETS["nose_mm"]) | (head > TARGETS["heading_deg"])
     refused_faces = len(faces) - len(fitted)
     away_refused = sum(r["refused"] for r in away)
 
@@ -72,6 +76,9 @@ def sensor_summary(rows: list[dict[str, Any]], sensor: str) -> dict[str, Any]:
         "median_heading_deg": q(head, 50),
         "max_heading_deg": float(head.max()) if len(head) else math.nan,
         "heading_over_5deg": int(np.sum(head > TARGETS["heading_deg"])),
+        "nose_hidden_warned": int(np.sum(warned)),
+        "nose_hidden_warned_wrong": int(np.sum(warned & wrong)),
+        "wrong_not_warned": int(np.sum(~warned & wrong)),
         "faces_refused": refused_faces,
         "faces_refused_ci": wilson(refused_faces, len(faces)),
         "away": len(away),
@@ -233,6 +240,7 @@ def markdown(
         "faces with heading > 5 deg",
         "median true RMSD mm",
         "median fit CPU s",
+        "warned: nose may be hidden (wrong among them)",
     ]
     lines += ["", row(head2), row(["---"] * len(head2))]
     for s in summaries:
@@ -253,6 +261,8 @@ def markdown(
                     f"{s['heading_over_5deg']}/{s['fitted']}",
                     _fmt(s["median_rmsd_true_mm"]),
                     _fmt(s["cpu_s_median"]),
+                    f"{s.get('nose_hidden_warned', 0)}/{s['fitted']} "
+                    f"({s.get('nose_hidden_warned_wrong', 0)})",
                 ]
             )
         )

@@ -152,6 +152,11 @@ def run_population_trial(
         nose_error_forward_mm=forward,
         nose_error_up_mm=up,
         heading_error_deg=heading_error_deg(e.v, v_true),
+        # the fit's warning that the nose may be in a hole of the data (knitcap.head.nose_hole)
+        nose_hidden=bool(face["nose_hole"]["nose_may_be_hidden"]),
+        hidden_ahead_mm=math.nan
+        if face["nose_hole"]["hidden_ahead_mm"] is None
+        else face["nose_hole"]["hidden_ahead_mm"],
         a_mm=1000 * e.a,
         b_mm=1000 * e.b,
         rmsd_visible_mm=1000 * head.extra["rmsd_upper_head"],
