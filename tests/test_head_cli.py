@@ -44,6 +44,10 @@ def test_render_then_fit_writes_the_head_file(rendered, capsys):
     assert data["fit"]["outline_rays"] > 100  # the default --back outline found the head's outline
     printed = capsys.readouterr().out
     assert "rays graze the head" in printed
+    # a PLY keeps no pixel grid, so the nose-hole check (one camera's organised image) is not run
+    # on it, and says so (tests/test_head_nose_hole.py runs it on an organised .npy)
+    assert data["face"]["nose_hole"]["checked"] is False
+    assert "  nose hole   " not in printed
     assert data["fit"]["footprint_weights"] and "weighed by their footprints" in printed
     assert np.linalg.norm(head.ellipsoid.center - [0.05, 0.0, 0.0]) < 0.02
     assert (

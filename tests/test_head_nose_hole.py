@@ -197,6 +197,8 @@ def test_fit_head_warns_of_a_nose_in_a_hole_and_refuses_it_on_request(scene, tmp
     assert "--refuse-hidden-nose" in warned.stderr
     saved = json.loads((tmp_path / "w.json").read_text())
     assert saved["face"]["nose_hole"]["nose_may_be_hidden"] is True
+    ahead = saved["face"]["nose_hole"]["hidden_ahead_mm"]
+    assert f"hidden up to {ahead:.0f} mm ahead" in warned.stdout  # the summary line says what was seen
     refused = subprocess.run(
         [*base, "--refuse-hidden-nose", "--out", str(tmp_path / "r.json")], capture_output=True, text=True
     )

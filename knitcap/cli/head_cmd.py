@@ -331,6 +331,16 @@ def fit_head_cmd(
             "below the face model's threshold (is the nose in the data? check the fit with --plot)"
         )
     hole = face.get("nose_hole") or {}
+    if hole.get("checked"):
+        ahead = hole.get("hidden_ahead_mm")
+        print(
+            f"  nose hole   {hole['n_holes']} hole(s) in the head's image wide enough to hide a nose tip; "
+            + (
+                "nothing hidden ahead of the tip found"
+                if ahead is None
+                else f"hidden up to {ahead:.0f} mm ahead"
+            )
+        )
     if hole.get("nose_may_be_hidden"):
         _warn(
             f"the nose may be in a hole of the data (the camera saw nothing up to "
