@@ -44,14 +44,6 @@ def _settings(seed: int) -> Any:
     )  # fmt: skip
 
 
-def _disc(points: np.ndarray, row: float, col: float, radius: float) -> np.ndarray:
-    h, w = points.shape[:2]
-    vv, uu = np.mgrid[0:h, 0:w]
-    out = points.copy()
-    out[(vv - row) ** 2 + (uu - col) ** 2 <= radius * radius] = np.nan
-    return out
-
-
 def _head(task: tuple[int, int]) -> list[dict[str, Any]]:
     import knitcap.head.pipeline as pipeline
     from knitcap.errors import KnitcapError
@@ -59,7 +51,7 @@ def _head(task: tuple[int, int]) -> list[dict[str, Any]]:
     from knitcap.head.nose_hole import nose_hole
     from knitcap.studies.head_fit.population import placements
     from knitcap.studies.head_fit.study import specs_of
-    from knitcap.studies.head_fit.subjects import build_subject, heading_error_deg
+    from knitcap.studies.head_fit.subjects import build_subject, drop_disc, heading_error_deg
     from knitcap.studies.head_fit.trials import _truth_in_world, nose_readings, render
 
     index, seed = task
@@ -84,7 +76,7 @@ def _head(task: tuple[int, int]) -> list[dict[str, Any]]:
             nr, nc = np.unravel_index(np.argmin(dist), dist.shape)
             if mode == 1:
                 rad, off, ang = rng.uniform(4, 12), rng.uniform(0, 0.5), rng.uniform(0, 2 * math.pi)
-                cloud = _disc(cloud, nr + off * rad * math.sin(ang), nc + off * rad * math.cos(ang), rad)
+                cloud = drop_disc(cloud, nr + off * rad * math.sin(ang), nc + off * rad * math.cos(ang), rad)
             elif mode == 2:
                 near = np.argwhere((dist > 0.02) & (dist < 0.045))
                 for _ in range(100):
@@ -92,7 +84,7 @@ def _head(task: tuple[int, int]) -> list[dict[str, Any]]:
                     rad = rng.uniform(4, 12)
                     if math.hypot(r0 - nr, c0 - nc) > rad + 2:
                         break
-                cloud = _disc(cloud, r0, c0, rad)
+                cloud = drop_disc(cloud, r0, c0, rad)
             rec: dict[str, Any] = {
                 "subject": subject.name, "kind": subject.spec.kind, "sensor": sensor,
                 "placement": pl.index, "yaw_deg": pl.yaw_deg, "mode": mode,

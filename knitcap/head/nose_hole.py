@@ -119,8 +119,9 @@ class NoseHole:
         )
 
 
-def _interval(c0: FloatArray, c1: FloatArray, lo: float, hi: float) -> tuple[FloatArray, FloatArray]:
-    """Per ray, the interval of t >= 0 on which lo <= c0 + t c1 <= hi (empty: lower > upper)."""
+def _interval(c0: float, c1: FloatArray, lo: float, hi: float) -> tuple[FloatArray, FloatArray]:
+    """Per ray (slope ``c1``), the interval of t >= 0 on which lo <= c0 + t c1 <= hi (empty: lower >
+    upper)."""
     with np.errstate(all="ignore"):  # a slope near zero: the ends go to +-inf, as they should
         a, b = (lo - c0) / c1, (hi - c0) / c1
     flat = np.abs(c1) < 1e-12
@@ -148,8 +149,8 @@ def furthest_hidden(
     an interval of t, so on each ray the furthest point is an end of their intersection."""
     r = np.asarray(rays, float)
     a = np.asarray(start, float)
-    lo1, hi1 = _interval(np.full(len(r), a @ normal), r @ normal, -slab, slab)
-    lo2, hi2 = _interval(np.full(len(r), a @ up), r @ up, -band, band)
+    lo1, hi1 = _interval(float(a @ normal), r @ normal, -slab, slab)
+    lo2, hi2 = _interval(float(a @ up), r @ up, -band, band)
     t_lo, t_hi = np.maximum(lo1, lo2), np.minimum(hi1, hi2)
     ok = t_lo <= t_hi
     if not np.any(ok):

@@ -278,12 +278,19 @@ def punch_holes(points: FloatArray, holes: int, rng: np.random.Generator, centre
     idx = np.argwhere(near)
     if len(idx) == 0:
         return out
-    h, w = out.shape[:2]
-    vv, uu = np.mgrid[0:h, 0:w]
     for _ in range(holes):
         r0, c0 = idx[rng.integers(len(idx))]
-        rad = rng.uniform(4.0, 12.0)
-        out[(vv - r0) ** 2 + (uu - c0) ** 2 <= rad * rad] = np.nan
+        out = drop_disc(out, r0, c0, rng.uniform(4.0, 12.0))
+    return out
+
+
+def drop_disc(points: FloatArray, row: float, col: float, radius: float) -> FloatArray:
+    """A copy of an organised cloud (H, W, 3) without the readings of the pixels within ``radius``
+    pixels of (``row``, ``col``)."""
+    h, w = points.shape[:2]
+    vv, uu = np.ogrid[0:h, 0:w]
+    out = points.copy()
+    out[(vv - row) ** 2 + (uu - col) ** 2 <= radius * radius] = np.nan
     return out
 
 
