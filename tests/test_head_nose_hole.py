@@ -19,7 +19,7 @@ from scipy.optimize import linprog
 from knitcap.errors import KnitcapError
 from knitcap.head.cloud_io import cloud_from_points
 from knitcap.head.mannequin import mannequin_head_model, mannequin_mesh
-from knitcap.head.nose_hole import furthest_hidden, nose_hole
+from knitcap.head.nose_hole import MAX_RANGE, furthest_hidden, nose_hole
 from knitcap.head.pipeline import fit_head
 from knitcap.head.scene import render_scene
 from knitcap.head.segment import segment_head
@@ -38,14 +38,14 @@ def _frame(normal):
 
 
 def _lp_furthest(ray, start, n, up, fwd, slab, band, cap):
-    """max f(t) = (start + t ray) . fwd over t >= 0 subject to |s| <= slab, |h| <= band, f <= cap,
-    by linear programming (NaN when infeasible)."""
+    """max f(t) = (start + t ray) . fwd over 0 <= t <= MAX_RANGE subject to |s| <= slab,
+    |h| <= band, f <= cap, by linear programming (NaN when infeasible)."""
     s0, s1 = start @ n, ray @ n
     h0, h1 = start @ up, ray @ up
     f0, f1 = start @ fwd, ray @ fwd
     a_ub = [[s1], [-s1], [h1], [-h1], [f1]]
     b_ub = [slab - s0, slab + s0, band - h0, band + h0, cap - f0]
-    res = linprog([-f1], A_ub=a_ub, b_ub=b_ub, bounds=[(0, None)], method="highs")
+    res = linprog([-f1], A_ub=a_ub, b_ub=b_ub, bounds=[(0, MAX_RANGE)], method="highs")
     if res.status == 2:  # infeasible
         return math.nan
     assert res.status == 0, res.message

@@ -80,6 +80,8 @@ PROTRUSION = 0.030
 #: direction) stands: the median, since the ring around a hole over the lips reaches the underside
 #: of the nose.
 RING_QUANTILE = 0.5
+#: The furthest (m) a hole's ray is followed from the camera: beyond any depth sensor's range.
+MAX_RANGE = 10.0
 #: The pinhole model of the rays is fitted to this many valid pixels (exact rays of one camera:
 #: a few hundred fix its 8 degrees of freedom).
 PINHOLE_PIXELS = 500
@@ -141,17 +143,20 @@ def furthest_hidden(
     slab: float,
     band: float,
     cap: float,
+    max_range: float = MAX_RANGE,
 ) -> float:
     """The furthest ahead (m, along ``forward``) of the points start + t ray, t >= 0, of the unit
     ``rays`` (n x 3) that lie within ``slab`` of the plane through the origin with unit ``normal``,
     within ``band`` of it along ``up``, and no further ahead than ``cap``; NaN where no ray has
-    such a point. ``start`` is the camera less the nose tip found (the origin). Each condition is
-    an interval of t, so on each ray the furthest point is an end of their intersection."""
+    such a point. ``start`` is the camera less the nose tip found (the origin); a ray is followed
+    no further than ``max_range`` (m, t <= max_range: a ray nearly parallel to the plane and the
+    band would otherwise reach them billions of metres away). Each condition is an interval of t,
+    so on each ray the furthest point is an end of their intersection."""
     r = np.asarray(rays, float)
     a = np.asarray(start, float)
     lo1, hi1 = _interval(float(a @ normal), r @ normal, -slab, slab)
     lo2, hi2 = _interval(float(a @ up), r @ up, -band, band)
-    t_lo, t_hi = np.maximum(lo1, lo2), np.minimum(hi1, hi2)
+    t_lo, t_hi = np.maximum(lo1, lo2), np.minimum(np.minimum(hi1, hi2), max_range)
     ok = t_lo <= t_hi
     if not np.any(ok):
         return math.nan
