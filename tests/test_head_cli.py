@@ -84,11 +84,15 @@ def test_no_mirror_keeps_the_plane_the_measure_chose(rendered, tmp_path, capsys)
     def angle_deg(a, b):
         return float(np.degrees(np.arccos(np.clip(abs(np.asarray(a) @ np.asarray(b)), -1.0, 1.0))))
 
-    # (the head file's plane normal is the fitted ellipsoid's u: the refinement tilts it by < 0.5 deg)
+    # (the head file's plane normal is the fitted ellipsoid's u: the refinement turns it about w by
+    # its gamma', which the head file records)
     n_on = np.asarray(on["symmetry_plane"]["normal"], float)
     n_off = np.asarray(off["symmetry_plane"]["normal"], float)
-    assert angle_deg(n_off, face.symmetry.normal) < 0.5
-    assert angle_deg(n_on, n_off) == pytest.approx(abs(on["face"]["mirror"]["turn_deg"]), abs=0.5)
+    g_on, g_off = (abs(h["fit"]["gamma_prime_deg"]) for h in (on, off))
+    assert angle_deg(n_off, face.symmetry.normal) == pytest.approx(g_off, abs=0.05)
+    assert angle_deg(n_on, n_off) == pytest.approx(
+        abs(on["face"]["mirror"]["turn_deg"]), abs=0.1 + g_on + g_off
+    )
 
 
 def test_up_option_and_millimetres(rendered, tmp_path, capsys):

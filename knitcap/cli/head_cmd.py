@@ -200,6 +200,18 @@ def fit_head_cmd(
         "--outline-weight",
         help="With --back outline: the weight of the outline's mean squared gap (default 0.125).",
     ),
+    no_triaxial: bool = typer.Option(
+        False,
+        "--no-triaxial",
+        help="With --back outline: refine the spheroid (b = c) directly (default: the head's length "
+        "and height apart, then the spheroid nearest that surface above the nose + 3 cm).",
+    ),
+    rim_incidence: float | None = typer.Option(
+        None,
+        "--rim-incidence",
+        help="With --back outline: the incidence (degrees, 45-90) at which the sensor's outline "
+        "meets the head (default: measured on the frame; 90: the outline's rays graze the head).",
+    ),
     no_mirror: bool = typer.Option(
         False,
         "--no-mirror",
@@ -298,7 +310,7 @@ def fit_head_cmd(
         face_toward=toward,
         mirror=not no_mirror,
         refuse_hidden_nose=refuse_hidden_nose,
-        **back_options(back, outline_weight),
+        **back_options(back, outline_weight, triaxial=not no_triaxial, rim_incidence=rim_incidence),
     )
     e = head.ellipsoid
     alpha, beta, gamma = (float(np.degrees(x)) for x in e.angles)
@@ -319,6 +331,23 @@ def fit_head_cmd(
         f"over {fit['n_upper_head_points']} points "
         f"({fit['n_head_points']} head points; {fit['timings_s']['total']:.2f} s)"
     )
+    tri = head.extra.get("triaxial")
+    if tri is not None or fit.get("outline_rays"):
+        rim = fit.get("rim_incidence_deg")
+        rim_text = (
+            "outline rays graze the head"
+            if rim is None or rim >= 90.0
+            else f"outline at {rim:.0f} deg of incidence "
+            + ("(measured)" if fit.get("rim_measured") else "(given)")
+        )
+        shape = ""
+        if tri is not None:
+            ta = [1000 * x for x in tri["semi_axes"]]
+            shape = (
+                f"refined triaxial a {ta[0]:.1f}  b {ta[1]:.1f}  c {ta[2]:.1f} mm, "
+                "spheroid taken above the nose; "
+            )
+        print(f"  back        {shape}{rim_text}")
     turned = face.get("mirror")
     if turned and turned.get("n_points"):
         print(

@@ -58,6 +58,18 @@ def study_head_fit_cmd(
         "--outline-weight",
         help="With --back outline: the weight of the outline's mean squared gap (default 0.125).",
     ),
+    no_triaxial: bool = typer.Option(
+        False,
+        "--no-triaxial",
+        help="With --back outline: refine the spheroid (b = c) directly (default: the head's length "
+        "and height apart, then the spheroid nearest that surface above the nose + 3 cm).",
+    ),
+    rim_incidence: float | None = typer.Option(
+        None,
+        "--rim-incidence",
+        help="With --back outline: the incidence (degrees, 45-90) at which the sensor's outline "
+        "meets the head (default: measured on the frame; 90: the outline's rays graze the head).",
+    ),
     no_mirror: bool = typer.Option(
         False,
         "--no-mirror",
@@ -95,7 +107,7 @@ def study_head_fit_cmd(
     frames = check_int("--frames", frames, 1, 30)
     workers = check_int("--workers", workers, 1, 64)
     trials = check_int("--trials", trials, 2, 1000)
-    back_opts = back_options(back, outline_weight)
+    back_opts = back_options(back, outline_weight, triaxial=not no_triaxial, rim_incidence=rim_incidence)
     which = check_choice("--which", which, ("report", "tuning"))
     scan_path = None if no_scan else (scan if scan is not None else default_scan_path())
     if scan is not None and not scan.exists():

@@ -68,10 +68,13 @@ MAX_RAYS = 600
 
 @dataclass(frozen=True)
 class Outline:
-    """Rays from ``origin`` (the camera) through ``ends``: head points on the head's outline."""
+    """Rays from ``origin`` (the camera) through ``ends``: head points on the head's outline.
+    ``sin_rim``: sin of the incidence at which the rays meet the head (1: they graze it; a sensor
+    that stops returning at theta_max < 90 degrees makes its outline there, :mod:`knitcap.head.rim`)."""
 
     origin: FloatArray
     ends: FloatArray
+    sin_rim: float = 1.0
 
     def __len__(self) -> int:
         return len(self.ends)
@@ -80,12 +83,15 @@ class Outline:
         """Signed gap (m) between each candidate ellipsoid (k centres, rotations head->world and
         semi-axes) and each ray (m): (k, m); > 0 the ray misses the ellipsoid, < 0 it crosses it; 0
         where the ray's point nearest the centre (in scaled coordinates) is not in the upper back
-        quarter (local z >= 0: above the centre; local y <= 0: behind it, away from the face)."""
+        quarter (local z >= 0: above the centre; local y <= 0: behind it, away from the face).
+        With a rim (``sin_rim`` < 1) the gap is |q| (1 - sin_rim / s), zero where the ray passes
+        at scaled radius sin_rim: for a sphere of radius R, the ray's distance from the centre minus
+        R sin(theta_max), zero where it meets the sphere at incidence theta_max."""
         d = self.ends - self.origin
         _, q, s, _ = nearest_on_rays_parts(
             self.origin, d / np.linalg.norm(d, axis=1, keepdims=True), centers, rots, axes
         )
-        gap = np.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2]) * (1.0 - 1.0 / np.maximum(s, 1e-9))
+        gap = np.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2]) * (1.0 - self.sin_rim / np.maximum(s, 1e-9))
         return np.where((q[2] >= 0.0) & (q[1] <= 0.0), gap, 0.0)
 
 

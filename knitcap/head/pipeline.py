@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -42,9 +43,12 @@ from knitcap.head.nose_hole import MAX_HIDDEN_AHEAD, NoseHole, nose_hole
 from knitcap.head.outline import OUTLINE_CAP, OUTLINE_WEIGHT, outline_rays
 from knitcap.head.prior import ProportionPrior
 from knitcap.head.refine import refine_ellipsoid
+from knitcap.head.rim import rim_incidence_deg as rim_incidence
+from knitcap.head.rim import rim_sine
 from knitcap.head.segment import segment_head
 from knitcap.head.silhouette import RAY_WEIGHT, free_space_rays
 from knitcap.head.tilt import fit_tilt, tilt_frame
+from knitcap.head.upper_spheroid import upper_spheroid
 
 
 def upper_head_mask(points: ArrayLike, ellipsoid: Ellipsoid) -> np.ndarray:
@@ -100,6 +104,8 @@ def fit_head(
     mirror: bool = True,
     refuse_hidden_nose: bool = False,
     max_hidden_ahead: float = MAX_HIDDEN_AHEAD,
+    triaxial: bool = True,
+    rim_incidence_deg: float | None = None,
 ) -> HeadModel:
     """Fit the head ellipsoid to one depth cloud (paper §III). ``cloud`` is a :class:`PointCloud`
     or an (n x 3 / H x W x 3) array in metres with +z up; ``viewpoint`` overrides the cloud's
@@ -130,6 +136,14 @@ def fit_head(
     ``extra["face"]["nose_hole"]``; ``refuse_hidden_nose`` also refuses such a face (off by default:
     on the report populations it refused more right fits than wrong ones; never with
     ``face_toward``, the user's word standing).
+    ``triaxial`` (with the outline): refine the head's length b and height c apart, then take the
+    paper's spheroid (b = c) as the one nearest that triaxial surface above the nose tip + 3 cm
+    (:mod:`knitcap.head.upper_spheroid`; on by default: the head's length and height differ, and a
+    spheroid refined directly sized the unseen back by whichever the camera saw). The triaxial
+    ellipsoid is kept in ``extra["triaxial"]``.
+    ``rim_incidence_deg``: the incidence (degrees) at which the outline's rays meet the head, the
+    sensor's largest incidence (:mod:`knitcap.head.rim`); None (the default): measured on the
+    frame's upper-head points; 90: the rays graze the head.
     The silhouette and the outline need the camera's position: without a known
     viewpoint neither is used."""
     t_start = time.perf_counter()
@@ -141,6 +155,10 @@ def fit_head(
         raise KnitcapError(f"the veil angle must be in (0, 90) degrees, got {veil_deg}")
     if not (math.isfinite(max_hidden_ahead) and max_hidden_ahead > 0):
         raise KnitcapError(f"the hidden-nose distance must be finite and > 0 (m), got {max_hidden_ahead}")
+    if rim_incidence_deg is not None and not (
+        math.isfinite(rim_incidence_deg) and 45.0 <= rim_incidence_deg <= 90.0
+    ):
+        raise KnitcapError(f"the rim's incidence must be in [45, 90] degrees, got {rim_incidence_deg}")
     pc = cloud if isinstance(cloud, PointCloud) else cloud_from_points(cloud)
     vp = pc.viewpoint if viewpoint is None else np.asarray(viewpoint, float)
     pts = pc.points
@@ -211,16 +229,26 @@ def fit_head(
             )
         free = free_space_rays(pts, seg.head_index, vp, rng=np.random.default_rng([seed, 1]), no_return=nr)
     rim = None
+    rim_deg: float | None = None
     if outline and known:
         rim_rng = np.random.default_rng([seed, 3])
         rim = outline_rays(pts, seg.head_index, vp, pixels=pc.pixels, shape=pc.image_shape, rng=rim_rng)
+        rim_deg = rim_incidence_deg
+        if rim_deg is None:
+            rim_deg = rim_incidence(upper, vp, rng=np.random.default_rng([seed, 5]))
+        rim = replace(rim, sin_rim=rim_sine(rim_deg))
+    use_triaxial = triaxial and rim is not None and len(rim) > 0 and outline_weight > 0
     ref = refine_ellipsoid(
         init.ellipsoid, sym.nose_tip, sub, generations=generations, popsize=popsize, seed=seed,
         on_generation=on_generation, prior=prior, free_space=free,
         free_weight=RAY_WEIGHT if no_return else 1.0, outline=rim, outline_weight=outline_weight,
-        outline_cap=outline_cap, weights=sub_w,
+        outline_cap=outline_cap, weights=sub_w, triaxial=use_triaxial,
     )  # fmt: skip
     ell_fit = ref.ellipsoid
+    tri = None
+    if use_triaxial:
+        tri = ell_fit
+        ell_fit, _ = upper_spheroid(tri, sym.nose_tip)
     rmsd = float(np.sqrt(np.mean(ell_fit.signed_distance(upper) ** 2)))
     timings["refine"] = time.perf_counter() - t
     timings["total"] = time.perf_counter() - t_start
@@ -262,11 +290,18 @@ def fit_head(
             "outline_rays": 0 if rim is None else len(rim),
             "outline_weight": float(outline_weight) if rim is not None else 0.0,
             "outline_cap": outline_cap if rim is not None else None,
+            "rim_incidence_deg": rim_deg if rim is not None else None,
+            "rim_measured": rim is not None and rim_incidence_deg is None and rim_deg is not None,
+            "triaxial": tri is not None,
             "d_vert": init.d_vert,
             "timings_s": timings,
             "viewpoint": (back @ vp).tolist(),
         },
     }
+    if tri is not None:
+        extra["triaxial"] = Ellipsoid.from_rotation(
+            back @ tri.center, back @ tri.head2world, tri.semi_axes
+        ).to_dict()
     if pc.camera2base is not None:
         extra["camera2base"] = pc.camera2base.to_dict()
     return HeadModel(

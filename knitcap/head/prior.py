@@ -62,15 +62,27 @@ paper's b = c = 3/4 d_vert (not optimised)."""
 DEFAULT_BACK = "outline"
 
 
-def back_options(mode: str, outline_weight: float | None = None) -> dict[str, Any]:
+def back_options(
+    mode: str,
+    outline_weight: float | None = None,
+    *,
+    triaxial: bool = True,
+    rim_incidence: float | None = None,
+) -> dict[str, Any]:
     """``fit_head`` keyword arguments for a :data:`BACK_MODES` mode; ``outline_weight`` (only with
-    "outline") replaces :data:`knitcap.head.outline.OUTLINE_WEIGHT`."""
+    "outline") replaces :data:`knitcap.head.outline.OUTLINE_WEIGHT`; ``triaxial`` False (only with
+    "outline": ``--no-triaxial``) refines the spheroid directly; ``rim_incidence`` (degrees, only
+    with "outline") replaces the rim's incidence measured on the frame (:mod:`knitcap.head.rim`)."""
     from knitcap.checks import check_float
 
     if mode not in BACK_MODES:
         raise KnitcapError(f"--back must be one of {', '.join(BACK_MODES)}, got {mode!r}")
     if outline_weight is not None and mode != "outline":
         raise KnitcapError(f"--outline-weight is only used with --back outline, not --back {mode}")
+    if not triaxial and mode != "outline":
+        raise KnitcapError(f"--no-triaxial is only used with --back outline, not --back {mode}")
+    if rim_incidence is not None and mode != "outline":
+        raise KnitcapError(f"--rim-incidence is only used with --back outline, not --back {mode}")
     out: dict[str, Any] = {
         "silhouette": mode in ("outline", "silhouette", "no-return", "both"),
         "prior": DEFAULT_PRIOR if mode in ("prior", "both") else None,
@@ -83,4 +95,9 @@ def back_options(mode: str, outline_weight: float | None = None) -> dict[str, An
         out["no_return"] = True
     if outline_weight is not None:
         out["outline_weight"] = check_float("--outline-weight", outline_weight, 0.0, 100.0)
+    if mode == "outline":  # the triaxial refinement and the rim were chosen with the outline
+        out["triaxial"] = bool(triaxial)
+        out["rim_incidence_deg"] = (
+            None if rim_incidence is None else check_float("--rim-incidence", rim_incidence, 45.0, 90.0)
+        )
     return out

@@ -40,8 +40,9 @@ from knitcap.head.silhouette import FreeSpace
 
 FloatArray = NDArray[np.float64]
 
-#: Scales of the CMA-ES variables (a, gamma', C_v, C_w[, b]): metres, radians, metres, metres, metres.
-PARAM_SCALE = np.array([0.01, 0.05, 0.01, 0.01, 0.01])
+#: Scales of the CMA-ES variables (a, gamma', C_v, C_w[, b[, c]]): metres, radians, metres, metres,
+#: metres, metres.
+PARAM_SCALE = np.array([0.01, 0.05, 0.01, 0.01, 0.01, 0.01])
 
 
 @dataclass(frozen=True)
@@ -62,7 +63,7 @@ def candidate_ellipsoids(
     """Centres (k, 3), rotations (k, 3, 3) and semi-axes (k, 3) for parameter rows (a, gamma', C_v,
     C_w) (k, 4): the initial ellipsoid turned by gamma' about the axis through the nose tip along w,
     moved by C_v and C_w along the new v and w, with the new a (paper §III-B); a fifth column is
-    the new b = c."""
+    the new b = c, and with a sixth, b (the length) and c (the height) apart (a triaxial head)."""
     x = np.atleast_2d(np.asarray(params, float))
     nose = np.asarray(nose_tip, float)
     w = initial.w
@@ -77,7 +78,9 @@ def candidate_ellipsoids(
     rots = rot_g @ initial.head2world[None]
     centers = nose + np.einsum("kij,j->ki", rot_g, initial.center - nose)
     centers = centers + x[:, 2:3] * rots[:, :, 1] + x[:, 3:4] * rots[:, :, 2]
-    if x.shape[1] > 4:
+    if x.shape[1] > 5:
+        axes = np.stack([x[:, 0], x[:, 4], x[:, 5]], axis=1)
+    elif x.shape[1] > 4:
         axes = np.stack([x[:, 0], x[:, 4], x[:, 4]], axis=1)
     else:
         axes = np.stack([x[:, 0], np.full(len(x), initial.b), np.full(len(x), initial.c)], axis=1)
@@ -124,6 +127,7 @@ def refine_ellipsoid(
     outline_weight: float = 0.0,
     outline_cap: float | None = OUTLINE_CAP,
     weights: ArrayLike | None = None,
+    triaxial: bool = False,
 ) -> Refinement:
     """Active-CMA-ES (pycma, ``CMA_active``) on (a, gamma', C_v, C_w), minimising the mean squared
     distance of ``points`` (the upper-head points) from the ellipsoid (paper §III-B); with a
@@ -133,7 +137,9 @@ def refine_ellipsoid(
     ``weights`` (one per point, >= 0), the weighted mean of the squared distances; with
     an ``outline``, also on b = c, plus ``outline_weight`` times the mean squared gap between the
     ellipsoid and the outline's rays (:mod:`knitcap.head.outline`), each gap clipped to
-    +-``outline_cap`` (m; None: not clipped). The
+    +-``outline_cap`` (m; None: not clipped). ``triaxial`` (with b free): b and c apart, a sixth
+    variable, so that the head's length and height are fitted each (:mod:`knitcap.head.upper_spheroid`
+    takes the paper's spheroid from the result). The
     variables are scaled by :data:`PARAM_SCALE`; ``sigma0`` is the initial step in those units."""
     import cma
 
@@ -148,7 +154,11 @@ def refine_ellipsoid(
         raise KnitcapError(f"the outline's cap must be finite and > 0 (m), got {outline_cap}")
     use_outline = outline is not None and len(outline) > 0 and outline_weight > 0
     free_b = prior is not None or free_space is not None or use_outline
-    x0 = np.array([initial.a, 0.0, 0.0, 0.0] + ([initial.b] if free_b else []))
+    x0 = np.array(
+        [initial.a, 0.0, 0.0, 0.0]
+        + ([initial.b] if free_b else [])
+        + ([initial.c] if free_b and triaxial else [])
+    )
     n_pts = len(p)
     w = None if weights is None else np.asarray(weights, float)
     if w is not None and (w.shape != (n_pts,) or not np.all(np.isfinite(w)) or np.any(w < 0) or w.sum() <= 0):
@@ -160,8 +170,8 @@ def refine_ellipsoid(
         params = x0 + xs * scale
         f = np.full(len(xs), np.inf)
         ok = (params[:, 0] > 0.02) & (params[:, 0] < 0.5) & (np.abs(params[:, 1]) < math.pi / 2)
-        if dim > 4:
-            ok &= (params[:, 4] > 0.02) & (params[:, 4] < 0.5)
+        for j in range(4, dim):
+            ok &= (params[:, j] > 0.02) & (params[:, j] < 0.5)
         if np.any(ok):
             cand = candidate_ellipsoids(initial, nose_tip, params[ok])
             f[ok] = mean_squared_distance(p, *cand, weights=w)

@@ -136,6 +136,8 @@ def run_population_trial(
     e = head.ellipsoid
     rmsd = float(np.sqrt(np.mean(e.signed_distance(upper) ** 2)))
     face = head.extra["face"]
+    tri = head.extra.get("triaxial")
+    rim_deg = head.extra["fit"].get("rim_incidence_deg")
     # the nose's error in the head's own frame (the mesh's: x towards the head's right, y forward,
     # z up): where the nose went, not only how far
     lateral, forward, up = (1000 * (f.mesh2world[:3, :3].T @ (head.nose_tip - nose_true))).tolist()
@@ -159,6 +161,11 @@ def run_population_trial(
         else face["nose_hole"]["hidden_ahead_mm"],
         a_mm=1000 * e.a,
         b_mm=1000 * e.b,
+        # the refinement's triaxial head (b the length, c the height) before the spheroid was taken
+        # from it (knitcap.head.upper_spheroid), and the rim's incidence (knitcap.head.rim)
+        triaxial_b_mm=1000 * tri["semi_axes"][1] if tri is not None else math.nan,
+        triaxial_c_mm=1000 * tri["semi_axes"][2] if tri is not None else math.nan,
+        rim_incidence_deg=math.nan if rim_deg is None else rim_deg,
         rmsd_visible_mm=1000 * head.extra["rmsd_upper_head"],
         alpha_deg=math.degrees(e.angles[0]),
     )
