@@ -155,3 +155,17 @@ def test_a_tall_and_a_long_head_are_fitted_near_their_best_spheroid(length, heig
     assert max(ratios[True]) < 1.2
     if height > length:
         assert np.mean(ratios[True]) < np.mean(ratios[False]) - 0.15
+
+
+def test_a_head_whose_top_is_near_the_nose_falls_back_to_its_upper_half():
+    from knitcap.head.upper_spheroid import UPPER_CUT, head_spheroid
+
+    e = Ellipsoid.from_angles([0.0, 0.0, 0.0], 0.0, 0.0, 0.0, [0.075, 0.1, 0.09])
+    got, cut = head_spheroid(e, _nose(e, -0.01))
+    assert cut == UPPER_CUT
+    assert np.allclose(got.semi_axes, upper_spheroid(e, _nose(e, -0.01))[0].semi_axes)
+    high = _nose(e, 0.075)  # 3 cm above it is past the top (9 cm)
+    got, cut = head_spheroid(e, high)
+    assert cut == pytest.approx(-0.075)
+    assert np.allclose(got.semi_axes, upper_spheroid(e, high, cut=-0.075)[0].semi_axes)
+    assert got.c == got.b

@@ -48,7 +48,7 @@ from knitcap.head.rim import rim_sine
 from knitcap.head.segment import segment_head
 from knitcap.head.silhouette import RAY_WEIGHT, free_space_rays
 from knitcap.head.tilt import fit_tilt, tilt_frame
-from knitcap.head.upper_spheroid import upper_spheroid
+from knitcap.head.upper_spheroid import head_spheroid
 
 
 def upper_head_mask(points: ArrayLike, ellipsoid: Ellipsoid) -> np.ndarray:
@@ -246,9 +246,10 @@ def fit_head(
     )  # fmt: skip
     ell_fit = ref.ellipsoid
     tri = None
+    spheroid_cut = None
     if use_triaxial:
         tri = ell_fit
-        ell_fit, _ = upper_spheroid(tri, sym.nose_tip)
+        ell_fit, spheroid_cut = head_spheroid(tri, sym.nose_tip)
     rmsd = float(np.sqrt(np.mean(ell_fit.signed_distance(upper) ** 2)))
     timings["refine"] = time.perf_counter() - t
     timings["total"] = time.perf_counter() - t_start
@@ -293,6 +294,7 @@ def fit_head(
             "rim_incidence_deg": rim_deg if rim is not None else None,
             "rim_measured": rim is not None and rim_incidence_deg is None and rim_deg is not None,
             "triaxial": tri is not None,
+            "spheroid_cut_m": spheroid_cut,
             "d_vert": init.d_vert,
             "timings_s": timings,
             "viewpoint": (back @ vp).tolist(),

@@ -124,3 +124,14 @@ def upper_spheroid(
     center = ellipsoid.center + ellipsoid.head2world @ np.array([0.0, cy, cz])
     out = Ellipsoid.from_rotation(center, ellipsoid.head2world, [abs(a), abs(b), abs(b)])
     return out, float(np.sqrt(np.mean(sol.fun**2)))
+
+
+def head_spheroid(ellipsoid: Ellipsoid, nose_tip: ArrayLike) -> tuple[Ellipsoid, float]:
+    """The spheroid of a fitted triaxial head and the cut used (m above the nose tip along w):
+    :func:`upper_spheroid` above :data:`UPPER_CUT`, or, where the ellipsoid reaches too little above
+    that (a head whose top the fit placed within a few centimetres of the nose), above its centre."""
+    try:
+        return upper_spheroid(ellipsoid, nose_tip)[0], UPPER_CUT
+    except KnitcapError:
+        cut = -float(ellipsoid.head2world[:, 2] @ (np.asarray(nose_tip, float) - ellipsoid.center))
+        return upper_spheroid(ellipsoid, nose_tip, cut=cut)[0], cut
