@@ -11,7 +11,14 @@ from hypothesis import strategies as st
 
 from knitcap.geometry.ellipsoid import Ellipsoid
 from knitcap.head.outline import Outline
-from knitcap.head.rim import MIN_RIM_POINTS, point_incidence_deg, rim_incidence_deg, rim_sine
+from knitcap.head.rim import (
+    MIN_RIM_POINTS,
+    RIM_FLOOR_DEG,
+    point_incidence_deg,
+    rim_incidence_deg,
+    rim_sine,
+    usable_rim_deg,
+)
 from knitcap.head.upper_spheroid import fibonacci_sphere
 
 VIEWPOINT = np.array([0.0, -0.7, 0.7])
@@ -93,3 +100,15 @@ def test_with_a_rim_the_gap_is_the_ray_distance_minus_r_sin(r, miss, rim_deg, ux
     t = np.linspace(-2.0, 2.0, 400001)
     dist = np.min(np.linalg.norm(origin + t[:, None] * d, axis=1))
     assert abs(gap - (dist - r * sin_rim)) < 1e-8
+
+
+def test_a_measure_short_of_any_sensors_rim_is_raised_to_the_floor():
+    """A cloud whose points stop at 55 degrees of incidence (a region of interest that cuts the
+    head): the measure says so, and the outline uses the floor, not a quarter of the radius inward."""
+    p, _ = _seen_sphere(0.1, 55.0)
+    measured = rim_incidence_deg(p, VIEWPOINT, rng=np.random.default_rng(3))
+    assert measured is not None and abs(measured - 55.0) < 2.0
+    assert usable_rim_deg(measured) == RIM_FLOOR_DEG
+    assert usable_rim_deg(80.0) == 80.0
+    assert usable_rim_deg(95.0) == 90.0
+    assert usable_rim_deg(None) is None and usable_rim_deg(float("nan")) is None

@@ -2,14 +2,17 @@
 
     cloud -> (a) segment_head -> (b) find_face (symmetry minima judged by evidence, the paper's
           template match where it is confident) -> (c) fit_tilt -> (d) initial_ellipsoid
-          -> (e) refine_ellipsoid (Active-CMA-ES on the upper-head points) -> HeadModel
+          -> (e) refine_ellipsoid (Active-CMA-ES on the upper-head points, the outline's rays
+          meeting the head at the rim's measured incidence, b and c apart)
+          -> (f) head_spheroid (the paper's b = c spheroid nearest that surface above the nose) -> HeadModel
 
 The work happens in the fitting frame (+z up, see :mod:`knitcap.head.cloud_io`); the returned head
 is in the cloud's own frame. Its ``extra`` holds what ``knitcap.head/1`` files carry besides the
 ellipsoid: ``rmsd_upper_head`` (m, over all upper-head points), ``rmsd_history`` (m, per
 generation, on the objective's points), the initial ellipsoid, ``face`` (how the face was found
-and the confidence, :mod:`knitcap.head.face`), ``camera2base`` (the extrinsics, when the cloud was
-mapped into a robot's base frame) and the fit's bookkeeping.
+and the confidence, :mod:`knitcap.head.face`), ``triaxial`` (the refinement's triaxial head, before
+(f)), ``camera2base`` (the extrinsics, when the cloud was mapped into a robot's base frame) and the
+fit's bookkeeping.
 """
 
 from __future__ import annotations
@@ -44,7 +47,7 @@ from knitcap.head.outline import OUTLINE_CAP, OUTLINE_WEIGHT, outline_rays
 from knitcap.head.prior import ProportionPrior
 from knitcap.head.refine import refine_ellipsoid
 from knitcap.head.rim import rim_incidence_deg as rim_incidence
-from knitcap.head.rim import rim_sine
+from knitcap.head.rim import rim_sine, usable_rim_deg
 from knitcap.head.segment import segment_head
 from knitcap.head.silhouette import RAY_WEIGHT, free_space_rays
 from knitcap.head.tilt import fit_tilt, tilt_frame
@@ -230,12 +233,14 @@ def fit_head(
         free = free_space_rays(pts, seg.head_index, vp, rng=np.random.default_rng([seed, 1]), no_return=nr)
     rim = None
     rim_deg: float | None = None
+    rim_measured_deg: float | None = None
     if outline and known:
         rim_rng = np.random.default_rng([seed, 3])
         rim = outline_rays(pts, seg.head_index, vp, pixels=pc.pixels, shape=pc.image_shape, rng=rim_rng)
         rim_deg = rim_incidence_deg
         if rim_deg is None:
-            rim_deg = rim_incidence(upper, vp, rng=np.random.default_rng([seed, 5]))
+            rim_measured_deg = rim_incidence(upper, vp, rng=np.random.default_rng([seed, 5]))
+            rim_deg = usable_rim_deg(rim_measured_deg)
         rim = replace(rim, sin_rim=rim_sine(rim_deg))
     use_triaxial = triaxial and rim is not None and len(rim) > 0 and outline_weight > 0
     ref = refine_ellipsoid(
@@ -293,6 +298,7 @@ def fit_head(
             "outline_cap": outline_cap if rim is not None else None,
             "rim_incidence_deg": rim_deg if rim is not None else None,
             "rim_measured": rim is not None and rim_incidence_deg is None and rim_deg is not None,
+            "rim_incidence_measured_deg": rim_measured_deg,
             "triaxial": tri is not None,
             "spheroid_cut_m": spheroid_cut,
             "d_vert": init.d_vert,

@@ -39,6 +39,12 @@ RIM_QUANTILE = 99.0
 RIM_POINTS = 3000
 #: Fewer points than this say nothing about the rim: the outline is then taken as grazing.
 MIN_RIM_POINTS = 200
+#: A measure below this (degrees) is not taken for the sensor's: depth cameras return surfaces up
+#: to 75-85 degrees of incidence, and a cloud whose points stop well short of the head's rim (a
+#: region of interest that cuts the head, a surface too noisy for its normals) would otherwise move
+#: the outline inward by a quarter of the radius (sin 50 degrees = 0.77). The report populations'
+#: frames measured 72.8-88.9 degrees; none was raised to this floor.
+RIM_FLOOR_DEG = 70.0
 
 
 def point_incidence_deg(points: ArrayLike, surface: ArrayLike, viewpoint: ArrayLike) -> FloatArray:
@@ -74,6 +80,14 @@ def rim_incidence_deg(
         g = rng if rng is not None else np.random.default_rng(0)
         q = p[np.sort(g.choice(len(p), size=max_points, replace=False))]
     return float(np.percentile(point_incidence_deg(q, p, viewpoint), quantile))
+
+
+def usable_rim_deg(measured_deg: float | None) -> float | None:
+    """The rim's incidence the outline uses for a measure: at least :data:`RIM_FLOOR_DEG`, at most
+    90 degrees (None stays None: the outline grazes)."""
+    if measured_deg is None or not math.isfinite(measured_deg):
+        return None
+    return min(max(float(measured_deg), RIM_FLOOR_DEG), 90.0)
 
 
 def rim_sine(incidence_deg: float | None) -> float:
