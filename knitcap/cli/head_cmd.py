@@ -9,6 +9,7 @@ from pathlib import Path
 import typer
 
 from knitcap.cli.app import app
+from knitcap.cli.head_options import no_triaxial_option, outline_weight_option, rim_incidence_option
 from knitcap.errors import KnitcapError
 from knitcap.fileio import Format
 from knitcap.head.fit_defaults import GENERATIONS
@@ -195,23 +196,9 @@ def fit_head_cmd(
         "| both | no-return (the silhouette and the pixels without a reading) | paper (b = c = 3/4 "
         "d_vert, not optimised).",
     ),
-    outline_weight: float | None = typer.Option(
-        None,
-        "--outline-weight",
-        help="With --back outline: the weight of the outline's mean squared gap (default 0.125).",
-    ),
-    no_triaxial: bool = typer.Option(
-        False,
-        "--no-triaxial",
-        help="With --back outline: refine the spheroid (b = c) directly (default: the head's length "
-        "and height apart, then the spheroid nearest that surface above the nose + 3 cm).",
-    ),
-    rim_incidence: float | None = typer.Option(
-        None,
-        "--rim-incidence",
-        help="With --back outline: the incidence (degrees, 45-90) at which the sensor's outline "
-        "meets the head (default: measured on the frame; 90: the outline's rays graze the head).",
-    ),
+    outline_weight: float | None = outline_weight_option(),
+    no_triaxial: bool = no_triaxial_option(),
+    rim_incidence: float | None = rim_incidence_option(),
     no_mirror: bool = typer.Option(
         False,
         "--no-mirror",

@@ -10,6 +10,7 @@ from pathlib import Path
 import typer
 
 from knitcap.cli.app import study_app
+from knitcap.cli.head_options import no_triaxial_option, outline_weight_option, rim_incidence_option
 from knitcap.errors import KnitcapError
 from knitcap.head.fit_defaults import GENERATIONS, MAX_POINTS
 
@@ -53,23 +54,9 @@ def study_head_fit_cmd(
         "--back",
         help="The unseen back: outline (default) | silhouette | no-return | prior | both | paper.",
     ),
-    outline_weight: float | None = typer.Option(
-        None,
-        "--outline-weight",
-        help="With --back outline: the weight of the outline's mean squared gap (default 0.125).",
-    ),
-    no_triaxial: bool = typer.Option(
-        False,
-        "--no-triaxial",
-        help="With --back outline: refine the spheroid (b = c) directly (default: the head's length "
-        "and height apart, then the spheroid nearest that surface above the nose + 3 cm).",
-    ),
-    rim_incidence: float | None = typer.Option(
-        None,
-        "--rim-incidence",
-        help="With --back outline: the incidence (degrees, 45-90) at which the sensor's outline "
-        "meets the head (default: measured on the frame; 90: the outline's rays graze the head).",
-    ),
+    outline_weight: float | None = outline_weight_option(),
+    no_triaxial: bool = no_triaxial_option(),
+    rim_incidence: float | None = rim_incidence_option(),
     no_mirror: bool = typer.Option(
         False,
         "--no-mirror",
