@@ -7,7 +7,8 @@ Reads the run's ``population-trials.csv``, renders each refused face (|yaw| <= 2
 turned away) again from the study's cache, and prints per frame: the readings within 2 cm of the
 true nose tip, then the fit with ``face_toward`` the true face direction: its method, confidence,
 nose-tip error and the ratio of its true upper-head RMSD to the best spheroid's; then the medians.
-``--seed`` must be the run's (0 for the reported population).
+``--seed`` must be the run's (0 for the reported population); a run with ``--camera-spread`` is
+rendered from its placements' cameras (read from its ``population-summary.json``).
 """
 
 from __future__ import annotations
@@ -41,7 +42,14 @@ def main() -> None:
             for r in csv.DictReader(fh)
             if r["refused"] == "True" and r["away"] == "False" and abs(float(r["yaw_deg"])) <= 25.0
         ]
-    s = PopulationSettings(population="report", seed=args.seed, scan_path=str(default_scan_path()))
+    import json
+
+    summary = args.run / "population-summary.json"
+    settings = json.loads(summary.read_text())["settings"] if summary.exists() else {}
+    spread = bool(settings.get("camera_spread"))
+    s = PopulationSettings(
+        population="report", seed=args.seed, scan_path=str(default_scan_path()), camera_spread=spread
+    )
     specs = specs_of(s)
     cache = StudyCache(default_cache_dir())
     index = {sp.name: i for i, sp in enumerate(specs)}
@@ -49,7 +57,7 @@ def main() -> None:
     for r in rows:
         i = index[r["subject"]]
         subj = build_subject(specs[i], s.scan_path, seed=i, cache=cache)
-        every = placements(i, s.placements, s.away, s.seed, s.population)
+        every = placements(i, s.placements, s.away, s.seed, s.population, s.camera_spread)
         pl = next(p for p in every if p.index == int(r["placement"]))
         frame, pts = T.render(subj, pl, r["sensor"], 1, cache)
         upper, nose_true, v_true = T._truth_in_world(subj, frame.mesh2world)

@@ -593,3 +593,32 @@ def test_the_model_scores_cues_clipped_to_the_range_it_was_fitted_on():
     bare = dataclasses.replace(m, clip_low=None, clip_high=None)
     assert not np.allclose(bare.logit(far), m.logit(far))
     assert m.meta["clip_quantile"] == CLIP_QUANTILE
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    seed=st.integers(0, 2**31 - 1),
+    size=st.sampled_from([3, 5, 7]),
+    empty=st.floats(0.0, 0.9),
+)
+def test_the_range_image_smoothing_is_the_nan_aware_window_mean(seed, size, empty):
+    """_smoothed against a brute-force loop over every cell's window: the mean of the window's cells
+    that have a reading, empty where fewer than 15 % of the window's cells (counting those beyond the
+    image's edge as empty) have one."""
+    from knitcap.head.face import SMOOTH_CELLS, _smoothed
+
+    rng = np.random.default_rng(seed)
+    img = rng.normal(0.9, 0.01, (9, 11))
+    img[rng.uniform(size=img.shape) < empty] = np.nan
+    got = _smoothed(img, size)
+    h = size // 2
+    want = np.full(img.shape, np.nan)
+    for r in range(img.shape[0]):
+        for c in range(img.shape[1]):
+            win = img[max(r - h, 0) : r + h + 1, max(c - h, 0) : c + h + 1]
+            ok = np.isfinite(win)
+            if ok.sum() > 0.15 * size * size:
+                want[r, c] = win[ok].mean()
+    np.testing.assert_array_equal(np.isnan(got), np.isnan(want))
+    np.testing.assert_allclose(got[np.isfinite(got)], want[np.isfinite(want)], rtol=0, atol=1e-12)
+    assert SMOOTH_CELLS == 5 and np.array_equal(_smoothed(img), _smoothed(img, 5), equal_nan=True)

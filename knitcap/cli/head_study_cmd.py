@@ -67,6 +67,12 @@ def study_head_fit_cmd(
         "--refuse-hidden-nose",
         help="Population: refuse a face whose nose may be in a hole of the data (fit-head's option).",
     ),
+    camera_spread: bool = typer.Option(
+        False,
+        "--camera-spread",
+        help="Population: each placement seen from its own camera, 0.7-1.3 m away and 30-60 degrees "
+        "above (default: the paper's camera, 0.9 m and 45 degrees).",
+    ),
     cache: Path | None = typer.Option(
         None,
         "--cache",
@@ -150,6 +156,7 @@ def study_head_fit_cmd(
         workers=workers,
         scan_path=None if scan_path is None else str(scan_path),
         cache_dir=None if no_cache else str(cache or default_cache_dir()),
+        camera_spread=camera_spread,
         fit_options={
             "max_points": max_points,
             **back_opts,

@@ -20,7 +20,8 @@ judged by the cues the geometry gives (:func:`axis_cues`):
 * ``tip_depth``: how far below the top of the head the tip lies, as the squared deviation from
   the usual 13 cm in units of 3 cm;
 * ``ncc``: the paper's nose-template NCC at the tip, one cue among the others, on the range image
-  with its isolated empty cells filled (a 640 x 480 stereo or time-of-flight camera leaves about a
+  smoothed over 5 x 5 cells (:data:`SMOOTH_CELLS`) and so with its isolated empty cells filled (a
+  640 x 480 stereo or time-of-flight camera leaves about a
   third of the 3 mm cells of a head at 1 m empty, and the raw template window then rarely has the
   60 % of valid cells it needs: the cue was "no evidence" on most frames of the D435);
 * ``relief``: the same NCC after the best quadratic surface is taken out of the window and of the
@@ -155,8 +156,17 @@ TIP_FRONT_DROP = 0.003
 #: Kinect v1 leaves the cells 21 mm either side of a nose tip empty in its shadow on some frames of a
 #: head turned by 30 degrees, and the ridge was then "no nose" and the face refused.
 SIDE_REACH = 3
+#: The cues read the range image (3 mm cells) smoothed by the NaN-aware mean over this many cells
+#: square (:func:`_smoothed`). It was 3 (9 mm); 5 (15 mm, still narrower than a nose's ridge) was
+#: chosen on the tuning population seen from a spread of cameras (0.7-1.3 m, 30-60 degrees: an
+#: active-stereo camera's depth error grows with the square of the range, 6 mm a pixel at 1.2 m),
+#: where the face model's cross-validated refusals of faces went 76 -> 44 of 1,260 and its turned-away
+#: heads accepted 6 -> 2 of 630 (docs/results/head-fit-population.md, "The camera spread").
+SMOOTH_CELLS = 5
 #: ``ncc`` and ``relief`` of a candidate whose template window has too few readings (module
-#: docstring): the means over the tuning population's candidates with a window, 0.605 and 0.047.
+#: docstring): about the means over the tuning population's candidates with a window (0.605 and
+#: 0.047 with the 3-cell smoothing at the paper's camera; 0.619 and 0.051 with the 5-cell one and the
+#: spread of cameras).
 NO_WINDOW_NCC = 0.6
 NO_WINDOW_RELIEF = 0.05
 #: A face found further than this from the camera is a head turned away (degrees).
@@ -239,13 +249,14 @@ class FaceResult:
         }
 
 
-def _smoothed(depth: FloatArray) -> FloatArray:
-    """The NaN-aware 3 x 3 mean of a range image (empty where all nine cells are)."""
+def _smoothed(depth: FloatArray, size: int = SMOOTH_CELLS) -> FloatArray:
+    """The NaN-aware ``size`` x ``size`` mean of a range image (empty where fewer than 15 % of the
+    window's cells have a reading)."""
     from scipy.ndimage import uniform_filter
 
     ok = np.isfinite(depth)
-    s = uniform_filter(np.where(ok, depth, 0.0), 3, mode="constant")
-    n = uniform_filter(ok.astype(float), 3, mode="constant")
+    s = uniform_filter(np.where(ok, depth, 0.0), size, mode="constant")
+    n = uniform_filter(ok.astype(float), size, mode="constant")
     with np.errstate(invalid="ignore", divide="ignore"):
         return np.where(n > 0.15, s / np.maximum(n, 1e-12), np.nan)
 
@@ -413,11 +424,11 @@ def _profile_tip(img: Any, cand: AxisCandidate, prof: FloatArray, tip: int, poin
     profile's depth at the tip row, and at the height of the vertex of the parabola through the
     profile's rows within 9 mm of it (when it is a maximum within that band), moved halfway down
     the nose's front where that goes on below it (:func:`_front_end`, to its last row less one).
-    The frontmost point of a noisy cloud is a noise maximum: above the tip the ridge falls slowly
-    and below it the nose's underside steeply, so the noisiest maxima lie above the tip (3-13 mm
-    too high on an active-stereo camera seen from 45 degrees above); on a nose whose front falls
-    nearly vertically to the tip, the vertex itself can lie anywhere on that front. ``point`` when
-    the profile has no value."""
+    The frontmost point of a noisy cloud is a noise maximum: above the tip the
+    ridge falls slowly and below it the nose's underside steeply, so the noisiest maxima lie above
+    the tip (3-13 mm too high on an active-stereo camera seen from 45 degrees above); on a nose
+    whose front falls nearly vertically to the tip, the vertex itself can lie anywhere on that
+    front. ``point`` when the profile has no value."""
     if not np.isfinite(prof[tip]):
         return point
     out = img.center + cand.s_axis * cand.e + float(prof[tip]) * cand.d
@@ -436,7 +447,9 @@ def _profile_tip(img: Any, cand: AxisCandidate, prof: FloatArray, tip: int, poin
             vertex = tip + float(np.clip(-a1 / (2 * a2), lo, hi))
     # the nose's front followed down from there: where it falls (nearly) vertically to the tip, the
     # peak and the vertex can be any row of it, and the tip is taken halfway down it (to its last
-    # row less the one row by which the 3 x 3 smoothing spreads it)
+    # row less one: chosen with the 3-cell smoothing, which spreads the front by a row; with the
+    # 5-cell one, less its two rows gave 57 cross-validated refusals of faces on the tuning
+    # population with the camera spread where less one gave 44, of 1,260)
     end = _front_end(prof, round(vertex), TIP_FRONT_DROP)
     out[2] = img.row_z(vertex + max(0.0, end - 1.0 - vertex) / 2.0)
     return out

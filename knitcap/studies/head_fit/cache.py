@@ -135,5 +135,11 @@ def spec_key(spec: Any, seed: int, source: str = "") -> str:
 
 
 def frame_key(subject_key: str, placement: Any, sensor: str, k: int) -> str:
-    """The key of frame ``k`` (noise seed ``placement.seed + k``) of a placement by ``sensor``."""
-    return key_of("frame", subject_key, asdict(placement), sensor, int(k))
+    """The key of frame ``k`` (noise seed ``placement.seed + k``) of a placement by ``sensor``. A
+    placement seen from the paper's camera has the key it had before the camera could vary (its
+    camera fields left out), so that the frames cached then are found again."""
+    fields = asdict(placement)
+    if getattr(placement, "default_camera", False):
+        fields.pop("camera_distance_m", None)
+        fields.pop("camera_elevation_deg", None)
+    return key_of("frame", subject_key, fields, sensor, int(k))

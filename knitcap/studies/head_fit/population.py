@@ -24,11 +24,18 @@ and 0-5 holes a frame.
 Placements: yaw uniform in +-25 degrees (the targets' range; the paper placed within +-20) and the
 head uniform in +-10 cm (x and y) on the table, and turned-away placements at 90-180 degrees either
 way, which must be refused.
+
+The camera: by default every placement is seen from the paper's set-up (§VII-A,
+:func:`knitcap.head.camera.default_camera_pose`: 0.9 m from the table's centre, 45 degrees above
+it). With ``camera_spread`` each placement also draws its own camera, the distance uniform in
+:data:`CAMERA_DISTANCE_RANGE_M` and the elevation in :data:`CAMERA_ELEVATION_RANGE_DEG` (a tripod
+beside a table, as a user sets one up), from a seed stream of its own (kind 4), so that the heads,
+yaws, positions and noise seeds are those of the run without it.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -40,11 +47,21 @@ SENSORS = ("kinect1", "kinect2", "d435")
 YAW_RANGE_DEG = 25.0
 POSITION_RANGE_M = 0.10
 AWAY_RANGE_DEG = (90.0, 180.0)
+#: The paper's camera (§VII-A): its distance (m) from the table's centre and elevation (degrees).
+CAMERA_DISTANCE_M = 0.9
+CAMERA_ELEVATION_DEG = 45.0
+#: With ``camera_spread``: the ranges each placement's camera is drawn from. 0.7-1.3 m keeps the head
+#: within every sensor model's working range (the D435's starts at 0.28 m, the Kinects' at 0.5 m)
+#: and fills from about a third to a fifth of the image's height; 30-60 degrees above the head is
+#: "diagonally above" (§VII-A) as a user's tripod puts it.
+CAMERA_DISTANCE_RANGE_M = (0.7, 1.3)
+CAMERA_ELEVATION_RANGE_DEG = (30.0, 60.0)
 
 
 @dataclass(frozen=True)
 class Placement:
-    """One placement of a head: yaw (degrees), position on the table (m), noise seed, turned away."""
+    """One placement of a head: yaw (degrees), position on the table (m), noise seed, turned away,
+    and the camera's distance (m) from the table's centre and elevation (degrees)."""
 
     index: int
     yaw_deg: float
@@ -52,6 +69,15 @@ class Placement:
     y: float
     seed: int
     away: bool
+    camera_distance_m: float = CAMERA_DISTANCE_M
+    camera_elevation_deg: float = CAMERA_ELEVATION_DEG
+
+    @property
+    def default_camera(self) -> bool:
+        """Seen from the paper's camera (the frames cached before the camera could vary)."""
+        return (
+            self.camera_distance_m == CAMERA_DISTANCE_M and self.camera_elevation_deg == CAMERA_ELEVATION_DEG
+        )
 
 
 def _rng(seed: int, population: str, kind: int, index: int) -> np.random.Generator:
@@ -96,9 +122,13 @@ def scan_specs(count: int, seed: int, population: str) -> list[ScanSpec]:
     return out
 
 
-def placements(spec_index: int, n_face: int, n_away: int, seed: int, population: str) -> list[Placement]:
-    """The placements of one head: ``n_face`` within the targets' range, ``n_away`` turned away."""
+def placements(
+    spec_index: int, n_face: int, n_away: int, seed: int, population: str, camera_spread: bool = False
+) -> list[Placement]:
+    """The placements of one head: ``n_face`` within the targets' range, ``n_away`` turned away;
+    with ``camera_spread`` each with its own camera (see the module docstring)."""
     rng = _rng(seed, population, 3, spec_index)
+    cam_rng = _rng(seed, population, 4, spec_index)
     out = []
     for i in range(n_face + n_away):
         away = i >= n_face
@@ -107,5 +137,12 @@ def placements(spec_index: int, n_face: int, n_away: int, seed: int, population:
         else:
             yaw = float(rng.uniform(-YAW_RANGE_DEG, YAW_RANGE_DEG))
         x, y = (float(v) for v in rng.uniform(-POSITION_RANGE_M, POSITION_RANGE_M, 2))
-        out.append(Placement(i, yaw, x, y, int(rng.integers(0, 2**31 - 1)), away))
+        pl = Placement(i, yaw, x, y, int(rng.integers(0, 2**31 - 1)), away)
+        if camera_spread:
+            pl = replace(
+                pl,
+                camera_distance_m=float(cam_rng.uniform(*CAMERA_DISTANCE_RANGE_M)),
+                camera_elevation_deg=float(cam_rng.uniform(*CAMERA_ELEVATION_RANGE_DEG)),
+            )
+        out.append(pl)
     return out

@@ -18,6 +18,12 @@ from typing import Any
 import numpy as np
 
 from knitcap.fileio import write_bytes_atomic, write_json_atomic
+from knitcap.studies.head_fit.population import (
+    CAMERA_DISTANCE_M,
+    CAMERA_DISTANCE_RANGE_M,
+    CAMERA_ELEVATION_DEG,
+    CAMERA_ELEVATION_RANGE_DEG,
+)
 from knitcap.studies.head_fit.trials import NOSE_SEEN_READINGS
 
 TARGETS = {"median_ratio": 1.15, "worst_ratio": 1.3, "nose_mm": 10.0, "heading_deg": 5.0}
@@ -191,6 +197,14 @@ def markdown(
         f"{', '.join(st['sensors'])}; {st['frames']} frame(s) per fit; {st['generations']} generations; "
         f"fit options {st['fit_options']}.",
         "",
+        (
+            "Camera: each placement its own, {:g}-{:g} m from the table's centre and {:g}-{:g} deg "
+            "above it.".format(*CAMERA_DISTANCE_RANGE_M, *CAMERA_ELEVATION_RANGE_DEG)
+            if st.get("camera_spread")
+            else f"Camera: the paper's set-up, {CAMERA_DISTANCE_M:g} m from the table's centre and "
+            f"{CAMERA_ELEVATION_DEG:g} deg above it."
+        ),
+        "",
         f"Machine: {mach['cpus']} CPUs, Python {mach['python']}, {mach['platform']}; load average at the end "
         f"{', '.join(f'{x:.1f}' for x in mach['load_average'])} (shared with other jobs). Wall time "
         f"{result['wall_s']:.0f} s with {st['workers']} worker(s); CPU time {result['cpu_s']:.0f} s.",
@@ -266,6 +280,8 @@ def markdown(
                 ]
             )
         )
+    if st.get("camera_spread"):
+        lines += ["", *camera_table(result["rows"], list(st["sensors"]))]
     reasons: dict[str, int] = {}
     for r in result["rows"]:
         if r["refused"]:
@@ -376,6 +392,59 @@ def plot_ratio_distribution(rows: list[dict[str, Any]], path: Path) -> None:
     fig.savefig(buf, format="png", dpi=110)
     plt.close(fig)
     write_bytes_atomic(buf.getvalue(), path)
+
+
+#: The camera's elevation (degrees) and distance (m) bins of :func:`camera_table`.
+ELEVATION_BINS_DEG = ((30.0, 40.0), (40.0, 50.0), (50.0, 60.0))
+DISTANCE_BINS_M = ((0.7, 0.9), (0.9, 1.1), (1.1, 1.3))
+
+
+def camera_table(rows: list[dict[str, Any]], sensors: list[str]) -> list[str]:
+    """Markdown lines: the targets' figures per sensor and camera bin (elevation, then distance) of a
+    run whose placements each had their own camera (``--camera-spread``). A bin's upper edge is
+    included, so that the ranges' end points fall into the last bins."""
+    head = [
+        "sensor",
+        "camera",
+        "faces",
+        "median ratio",
+        "p90 ratio",
+        "worst ratio",
+        "nose > 10 mm",
+        "heading > 5 deg",
+        "faces refused",
+        "turned away refused",
+    ]
+    out = [
+        "By the camera's elevation and distance (each placement drew its own camera):",
+        "",
+        "| " + " | ".join(head) + " |",
+        "|" + "---|" * len(head),
+    ]
+    bins = [("elevation", lo, hi, "deg") for lo, hi in ELEVATION_BINS_DEG]
+    bins += [("distance", lo, hi, "m") for lo, hi in DISTANCE_BINS_M]
+    for sensor in sensors:
+        for kind, lo, hi, unit in bins:
+            key = "camera_elevation_deg" if kind == "elevation" else "camera_distance_m"
+            sel = [r for r in rows if r["sensor"] == sensor and key in r and lo <= r[key] <= hi]
+            faces = [r for r in sel if not r["away"]]
+            fitted = [r for r in faces if not r["refused"]]
+            away = [r for r in sel if r["away"]]
+            ratio = np.array([r["ratio"] for r in fitted], float)
+            cells = [
+                sensor,
+                f"{kind} {lo:g}-{hi:g} {unit}",
+                str(len(faces)),
+                _fmt(float(np.median(ratio)), 3) if len(ratio) else "-",
+                _fmt(float(np.percentile(ratio, 90)), 3) if len(ratio) else "-",
+                _fmt(float(np.max(ratio)), 3) if len(ratio) else "-",
+                f"{sum(r['nose_error_mm'] > 10 for r in fitted)}/{len(fitted)}",
+                f"{sum(r['heading_error_deg'] > 5 for r in fitted)}/{len(fitted)}",
+                f"{sum(bool(r['refused']) for r in faces)}/{len(faces)}",
+                f"{sum(bool(r['refused']) for r in away)}/{len(away)}",
+            ]
+            out.append("| " + " | ".join(cells) + " |")
+    return out
 
 
 def write_population_report(result: dict[str, Any], out: Path) -> tuple[list[Path], str]:

@@ -40,6 +40,8 @@ class PopulationSettings:
     scan_path: str | None = None
     cache_dir: str | None = None
     fit_options: dict[str, Any] = field(default_factory=dict)
+    #: Each placement seen from its own camera (:mod:`.population`); off: the paper's camera.
+    camera_spread: bool = False
 
 
 def specs_of(s: PopulationSettings) -> list[MannequinSpec | ScanSpec]:
@@ -61,7 +63,7 @@ def _head_task(task: tuple[MannequinSpec | ScanSpec, int, PopulationSettings, st
     cache = StudyCache(s.cache_dir)
     subject = build_subject(spec, s.scan_path, seed=index, cache=cache)
     rows: list[dict[str, Any]] = []
-    for pl in placements(index, s.placements, s.away, s.seed, s.population):
+    for pl in placements(index, s.placements, s.away, s.seed, s.population, s.camera_spread):
         for sensor in s.sensors:
             if mode == "calibrate":
                 rows += face_candidate_rows(subject, pl, sensor, cache=cache)

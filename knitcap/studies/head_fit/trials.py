@@ -17,15 +17,27 @@ from knitcap.studies.head_fit.population import Placement
 from knitcap.studies.head_fit.subjects import Subject, heading_error_deg, punch_holes
 
 
-def frame_from_depth(depth: np.ndarray, sensor: str, mesh2world: np.ndarray) -> DepthFrame:
-    """The frame of a depth image (float32 as the study stores it) seen by ``sensor`` from the
-    default pose: points back-projected through the pixel centres as
+def camera_of(placement: Placement) -> np.ndarray:
+    """The camera pose (4 x 4, camera to world) that sees ``placement``: the paper's set-up at the
+    placement's distance and elevation, looking at the table's centre."""
+    from knitcap.head.camera import default_camera_pose
+
+    return default_camera_pose(
+        distance=placement.camera_distance_m, elevation_deg=placement.camera_elevation_deg
+    )
+
+
+def frame_from_depth(
+    depth: np.ndarray, sensor: str, mesh2world: np.ndarray, camera2world: np.ndarray | None = None
+) -> DepthFrame:
+    """The frame of a depth image (float32 as the study stores it) seen by ``sensor`` from
+    ``camera2world`` (default: the paper's pose): points back-projected through the pixel centres as
     :func:`knitcap.head.sensors.render_depth` does."""
     from knitcap.head.camera import default_camera_pose, pixel_rays
     from knitcap.head.sensors import get_sensor
 
     intr = get_sensor(sensor).intrinsics
-    cam = default_camera_pose()
+    cam = default_camera_pose() if camera2world is None else np.asarray(camera2world, float)
     z = np.asarray(depth, np.float32).astype(float)
     local = pixel_rays(intr) * z.reshape(-1, 1)
     world = local @ cam[:3, :3].T + cam[:3, 3]
@@ -44,6 +56,7 @@ def render(
     m2w = pose_of(np.array([placement.x, placement.y, 0.0]), math.radians(placement.yaw_deg))
     if not subject.key:  # a subject made outside build_subject has no key to cache it under
         cache = None
+    cam = camera_of(placement)
     out: list[DepthFrame] = []
     for k in range(frames):
         key = frame_key(subject.key, placement, sensor, k)
@@ -55,13 +68,14 @@ def render(
                 yaw_deg=placement.yaw_deg,
                 seed=placement.seed + k,
                 sensor=sensor,
+                camera2world=cam,
             )
             depth = scene.frame.depth.astype(np.float32)
             if cache is not None:
                 cache.store("frame", key, {"depth": depth})
         else:
             depth = stored["depth"]
-        out.append(frame_from_depth(depth, sensor, m2w))
+        out.append(frame_from_depth(depth, sensor, m2w, cam))
     rng = np.random.default_rng([placement.seed, 5])
     centre = np.array([placement.x, placement.y, 0.0])
     pts = [punch_holes(f.points, subject.spec.holes, rng, centre) for f in out]
@@ -117,6 +131,8 @@ def run_population_trial(
         "x": placement.x,
         "y": placement.y,
         "away": placement.away,
+        "camera_distance_m": placement.camera_distance_m,
+        "camera_elevation_deg": placement.camera_elevation_deg,
         "best_rmsd_mm": 1000 * subject.best_rmsd,
     }
     # the fit's own thread: the renderer's worker threads spin on for a while after a cast and
@@ -210,6 +226,8 @@ def face_candidate_rows(
                 "placement": placement.index,
                 "away": placement.away,
                 "yaw_deg": placement.yaw_deg,
+                "camera_distance_m": placement.camera_distance_m,
+                "camera_elevation_deg": placement.camera_elevation_deg,
                 "candidate": k,
                 "right": right,
                 "nose_error_mm": nose_err,
