@@ -133,3 +133,25 @@ def test_the_cli_runs_a_small_population_with_the_camera_spread(tmp_path):
     cams = {(float(r["camera_distance_m"]), float(r["camera_elevation_deg"])) for r in rows}
     assert len(cams) == 2 and (CAMERA_DISTANCE_M, CAMERA_ELEVATION_DEG) not in cams
     assert "By the camera's elevation and distance" in (out / "population.md").read_text()
+
+
+def test_the_camera_spread_without_a_population_is_a_one_line_error(tmp_path):
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "knitcap",
+            "study",
+            "head-fit",
+            "--camera-spread",
+            "--out",
+            str(tmp_path / "x"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode != 0
+    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "--camera-spread is only used with --population or --calibrate" in lines[0]
+    assert "Traceback" not in proc.stderr and not (tmp_path / "x").exists()

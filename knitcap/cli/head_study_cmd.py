@@ -117,6 +117,11 @@ def study_head_fit_cmd(
         )
     if population and calibrate:
         raise KnitcapError("give --population or --calibrate, not both")
+    if camera_spread and not (population or calibrate):
+        raise KnitcapError(
+            "--camera-spread is only used with --population or --calibrate (the paper's experiment "
+            "keeps the paper's camera)"
+        )
     if not (population or calibrate):
         from knitcap.studies.head_fit import run_head_fit_study
 
