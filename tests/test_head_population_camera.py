@@ -91,7 +91,7 @@ def _row(sensor, elevation, distance, away=False, refused=False, ratio=1.1, nose
     }
 
 
-def test_the_camera_table_counts_each_bin_with_its_upper_edge():
+def test_the_camera_table_counts_each_value_in_exactly_one_bin():
     rows = [
         _row("kinect1", 30.0, 0.7, ratio=1.0),
         _row("kinect1", 40.0, 0.9, ratio=1.2, nose=12.0),  # 40 is the first bin's upper edge
@@ -105,6 +105,13 @@ def test_the_camera_table_counts_each_bin_with_its_upper_edge():
     }
     first = table[("kinect1", "elevation 30-40 deg")].strip("|").split("|")
     assert [c.strip() for c in first[2:]] == ["2", "1.100", "1.180", "1.200", "1/2", "0/2", "0/2", "0/0"]
+    middle = table[("kinect1", "elevation 40-50 deg")].strip("|").split("|")
+    assert middle[2].strip() == "0"  # 40 lies in the first bin only
+    total = sum(
+        int(table[("kinect1", f"elevation {lo:g}-{hi:g} deg")].split("|")[3])
+        for lo, hi in ((30, 40), (40, 50), (50, 60))
+    )
+    assert total == 3  # the three faces, each in one bin
     last = table[("kinect1", "elevation 50-60 deg")].strip("|").split("|")
     assert [c.strip() for c in last[2:]] == ["1", "-", "-", "-", "0/0", "0/0", "1/1", "1/1"]
     far = table[("kinect1", "distance 1.1-1.3 m")].strip("|").split("|")

@@ -401,8 +401,8 @@ DISTANCE_BINS_M = ((0.7, 0.9), (0.9, 1.1), (1.1, 1.3))
 
 def camera_table(rows: list[dict[str, Any]], sensors: list[str]) -> list[str]:
     """Markdown lines: the targets' figures per sensor and camera bin (elevation, then distance) of a
-    run whose placements each had their own camera (``--camera-spread``). A bin's upper edge is
-    included, so that the ranges' end points fall into the last bins."""
+    run whose placements each had their own camera (``--camera-spread``). A bin holds (lo, hi], the
+    first one [lo, hi], so that every value of the ranges falls into exactly one bin."""
     head = [
         "sensor",
         "camera",
@@ -421,12 +421,19 @@ def camera_table(rows: list[dict[str, Any]], sensors: list[str]) -> list[str]:
         "| " + " | ".join(head) + " |",
         "|" + "---|" * len(head),
     ]
-    bins = [("elevation", lo, hi, "deg") for lo, hi in ELEVATION_BINS_DEG]
-    bins += [("distance", lo, hi, "m") for lo, hi in DISTANCE_BINS_M]
+    bins = [("elevation", lo, hi, "deg", k == 0) for k, (lo, hi) in enumerate(ELEVATION_BINS_DEG)]
+    bins += [("distance", lo, hi, "m", k == 0) for k, (lo, hi) in enumerate(DISTANCE_BINS_M)]
     for sensor in sensors:
-        for kind, lo, hi, unit in bins:
+        for kind, lo, hi, unit, first in bins:
             key = "camera_elevation_deg" if kind == "elevation" else "camera_distance_m"
-            sel = [r for r in rows if r["sensor"] == sensor and key in r and lo <= r[key] <= hi]
+            sel = [
+                r
+                for r in rows
+                if r["sensor"] == sensor
+                and key in r
+                and (lo < r[key] or (first and lo == r[key]))
+                and r[key] <= hi
+            ]
             faces = [r for r in sel if not r["away"]]
             fitted = [r for r in faces if not r["refused"]]
             away = [r for r in sel if r["away"]]
