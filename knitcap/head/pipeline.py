@@ -297,7 +297,7 @@ def fit_head(
             "outline_weight": float(outline_weight) if rim is not None else 0.0,
             "outline_cap": outline_cap if rim is not None else None,
             "rim_incidence_deg": rim_deg if rim is not None else None,
-            "rim_measured": rim is not None and rim_incidence_deg is None and rim_deg is not None,
+            "rim_measured": rim_deg is not None and rim_measured_deg is not None,
             "rim_incidence_measured_deg": rim_measured_deg,
             "triaxial": tri is not None,
             "spheroid_cut_m": spheroid_cut,

@@ -28,16 +28,16 @@ def camera_of(placement: Placement) -> np.ndarray:
 
 
 def frame_from_depth(
-    depth: np.ndarray, sensor: str, mesh2world: np.ndarray, camera2world: np.ndarray | None = None
+    depth: np.ndarray, sensor: str, mesh2world: np.ndarray, camera2world: np.ndarray
 ) -> DepthFrame:
     """The frame of a depth image (float32 as the study stores it) seen by ``sensor`` from
-    ``camera2world`` (default: the paper's pose): points back-projected through the pixel centres as
-    :func:`knitcap.head.sensors.render_depth` does."""
-    from knitcap.head.camera import default_camera_pose, pixel_rays
+    ``camera2world`` (:func:`camera_of` the placement): points back-projected through the pixel
+    centres as :func:`knitcap.head.sensors.render_depth` does."""
+    from knitcap.head.camera import pixel_rays
     from knitcap.head.sensors import get_sensor
 
     intr = get_sensor(sensor).intrinsics
-    cam = default_camera_pose() if camera2world is None else np.asarray(camera2world, float)
+    cam = np.asarray(camera2world, float)
     z = np.asarray(depth, np.float32).astype(float)
     local = pixel_rays(intr) * z.reshape(-1, 1)
     world = local @ cam[:3, :3].T + cam[:3, 3]
