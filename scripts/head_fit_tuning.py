@@ -1,15 +1,18 @@
 """The head fit's tuning population with chosen ``fit_head`` options, and the paired comparison of
 two population runs: how the settings of docs/results/head-fit-population.md were chosen.
 
-    .venv/bin/python scripts/head_fit_tuning.py run OUT.json [--fit JSON] [--workers 2]
+    .venv/bin/python scripts/head_fit_tuning.py run OUT.json [--fit JSON] [--workers 2] [--camera-spread]
     .venv/bin/python scripts/head_fit_tuning.py summary RUN.json [RUN.json ...]
     .venv/bin/python scripts/head_fit_tuning.py paired BEFORE AFTER
 
 ``run``: the tuning population (20 procedural heads, 10 scan deformations, 4 face placements and 1
 turned away each, 3 sensors; never the reported population) fitted with ``--fit`` (``fit_head``
-keyword arguments, e.g. '{"footprint": false}' or '{"max_incidence_deg": 80}'), saved as JSON.
+keyword arguments, e.g. '{"footprint": false}' or '{"max_incidence_deg": 80}'), saved as JSON;
+``--camera-spread``: each placement seen from its own camera (``knitcap study head-fit
+--camera-spread``).
 ``summary``: per sensor, the median, p90 and worst ratio, the medians of b - best b and a - best
-a (mm), faces with the nose more than 10 mm off, faces refused, turned-away heads accepted.
+a (mm), faces with the nose more than 10 mm off, faces refused, turned-away heads accepted, and
+the median and largest size of the tilt's error (runs that recorded it).
 ``paired``: two runs (their JSON, or the ``population-trials.csv`` of ``knitcap study head-fit
 --population``) compared trial by trial: the median change of the ratio with a 95 % bootstrap
 interval (2,000 resamples, seed 0), the mean, the share of trials better, per kind of head.
@@ -29,13 +32,13 @@ import numpy as np
 SENSORS = ("kinect1", "kinect2", "d435")
 
 
-def run(out: Path, fit: dict[str, Any], workers: int) -> None:
+def run(out: Path, fit: dict[str, Any], workers: int, camera_spread: bool = False) -> None:
     from knitcap.studies.head_fit import default_scan_path
     from knitcap.studies.head_fit.study import PopulationSettings, run_population
 
     settings = PopulationSettings(
         population="tuning", mannequins=20, scans=10, placements=4, away=1, workers=workers,
-        scan_path=str(default_scan_path()), fit_options=fit,
+        scan_path=str(default_scan_path()), fit_options=fit, camera_spread=camera_spread,
     )  # fmt: skip
     result = run_population(settings, progress=True)
     out.write_text(json.dumps(result, default=str))
@@ -55,11 +58,13 @@ def summary(paths: list[Path]) -> None:
             da = np.median([x["a_mm"] - best[x["subject"]]["best_a_mm"] for x in ok])
             nose = sum(x["nose_error_mm"] > 10 for x in ok)
             away = [x for x in r["rows"] if x["sensor"] == sensor and x["away"]]
+            tilt = np.abs([x["tilt_error_deg"] for x in ok if "tilt_error_deg" in x])
+            tilt_txt = f" tilt |median| {np.median(tilt):.1f} max {tilt.max():.1f} deg" if len(tilt) else ""
             print(
                 f"{sensor:8s} median {np.median(ratio):.3f} p90 {np.quantile(ratio, 0.9):.3f} "
                 f"worst {ratio.max():.2f} b-best {db:+.2f} a-best {da:+.2f} mm nose>10 {nose} "
                 f"refused {len(rows) - len(ok)}/{len(rows)} away accepted "
-                f"{sum(not x['refused'] for x in away)}/{len(away)}"
+                f"{sum(not x['refused'] for x in away)}/{len(away)}{tilt_txt}"
             )
 
 
@@ -98,6 +103,7 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("out", type=Path)
     r.add_argument("--fit", default="{}", help="fit_head keyword arguments (JSON)")
     r.add_argument("--workers", type=int, default=2)
+    r.add_argument("--camera-spread", action="store_true", help="each placement its own camera")
     s = sub.add_parser("summary")
     s.add_argument("runs", type=Path, nargs="+")
     p = sub.add_parser("paired")
@@ -111,7 +117,7 @@ def main(argv: list[str] | None = None) -> int:
             ap.error(f"--fit is not JSON: {exc}")
         if not isinstance(fit, dict):
             ap.error("--fit must be a JSON object of fit_head keyword arguments")
-        run(args.out, fit, args.workers)
+        run(args.out, fit, args.workers, args.camera_spread)
     elif args.cmd == "summary":
         summary(args.runs)
     else:

@@ -5,9 +5,12 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from knitcap.studies.head_fit.population import mannequin_specs, placements, scan_specs
 from knitcap.studies.head_fit.report import sensor_summary, write_population_report
@@ -297,3 +300,56 @@ def test_the_truth_s_samples_are_uniform_by_area_as_trimesh_s_are():
         a, b = f(ours), f(np.asarray(theirs))
         se = np.sqrt(a.var(axis=0) / n + b.var(axis=0) / n)
         assert np.all(np.abs(a.mean(axis=0) - b.mean(axis=0)) < 5 * se)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    yaw=st.floats(-math.pi, math.pi),
+    alpha=st.floats(-0.7, 0.7),
+    t=st.lists(st.floats(-2.0, 2.0), min_size=3, max_size=3),
+)
+def test_the_tilt_error_is_alpha_of_a_head_standing_upright(yaw, alpha, t):
+    """The fitted up axis of a head turned by ``yaw`` about the vertical and tilted by ``alpha``
+    about its left-right axis (the face up for alpha > 0: w = Rz(yaw) Rx(alpha) e_z, written out
+    here) gives a tilt error of alpha, wherever the head stands."""
+    from knitcap.studies.head_fit.subjects import tilt_error_deg
+
+    cz, sz, ca, sa = math.cos(yaw), math.sin(yaw), math.cos(alpha), math.sin(alpha)
+    rz = np.array([[cz, -sz, 0.0], [sz, cz, 0.0], [0.0, 0.0, 1.0]])
+    w = rz @ np.array([0.0, -sa, ca])
+    pose = np.eye(4)
+    pose[:3, :3], pose[:3, 3] = rz, t
+    assert tilt_error_deg(w, pose) == pytest.approx(math.degrees(alpha), abs=1e-9)
+    # the fitted frame of knitcap.head.tilt (the pipeline's) for the same head: the same angle
+    from knitcap.head.tilt import tilt_frame
+
+    assert tilt_error_deg(tilt_frame([cz, sz, 0.0], alpha)[:, 2], pose) == pytest.approx(
+        math.degrees(alpha), abs=1e-9
+    )
+
+
+def test_the_sensor_summary_reports_the_tilt_and_its_spread_per_head():
+    """Signed and absolute medians, the largest, the count beyond 10 degrees, and the paper's
+    repeatability (the SD over a head's placements, ddof = 1) per head, against hand counts; rows
+    without the column (runs before it) count for nothing."""
+
+    def fit(subject: str, tilt: float | None) -> dict:
+        r = {
+            "sensor": "k", "subject": subject, "away": False, "yaw_deg": 0.0, "refused": False,
+            "ratio": 1.1, "nose_error_mm": 2.0, "heading_error_deg": 1.0, "rmsd_true_mm": 3.0,
+            "cpu_s": 0.3,
+        }  # fmt: skip
+        if tilt is not None:
+            r["tilt_error_deg"] = tilt
+        return r
+
+    rows = [fit("h1", 1.0), fit("h1", 3.0), fit("h2", -2.0), fit("h2", 12.0), fit("h3", 5.0), fit("h4", None)]
+    s = sensor_summary(rows, "k")
+    assert s["median_tilt_deg"] == pytest.approx(3.0)  # of 1, 3, -2, 12, 5
+    assert s["median_abs_tilt_deg"] == pytest.approx(3.0)  # of 1, 3, 2, 12, 5
+    assert s["max_abs_tilt_deg"] == 12.0 and s["tilt_over_10deg"] == 1
+    sd1, sd2 = math.sqrt(2.0), math.sqrt(98.0)  # h3 has one fit: no spread
+    assert s["tilt_sd_per_head_median_deg"] == pytest.approx((sd1 + sd2) / 2)
+    assert s["tilt_sd_per_head_max_deg"] == pytest.approx(sd2)
+    none = sensor_summary([fit("h4", None)], "k")
+    assert math.isnan(none["median_tilt_deg"]) and none["tilt_over_10deg"] == 0

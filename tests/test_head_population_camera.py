@@ -78,8 +78,9 @@ def test_a_frame_is_rendered_from_the_placement_s_camera():
     assert 1.2 - 0.13 < near < 1.2 - 0.07
 
 
-def _row(sensor, elevation, distance, away=False, refused=False, ratio=1.1, nose=2.0, heading=1.0):
-    return {
+def _row(sensor, elevation, distance, away=False, refused=False, ratio=1.1, nose=2.0, heading=1.0, tilt=None):
+    extra = {} if tilt is None else {"tilt_error_deg": tilt}
+    return extra | {
         "sensor": sensor,
         "camera_elevation_deg": elevation,
         "camera_distance_m": distance,
@@ -93,8 +94,8 @@ def _row(sensor, elevation, distance, away=False, refused=False, ratio=1.1, nose
 
 def test_the_camera_table_counts_each_value_in_exactly_one_bin():
     rows = [
-        _row("kinect1", 30.0, 0.7, ratio=1.0),
-        _row("kinect1", 40.0, 0.9, ratio=1.2, nose=12.0),  # 40 is the first bin's upper edge
+        _row("kinect1", 30.0, 0.7, ratio=1.0, tilt=-3.0),
+        _row("kinect1", 40.0, 0.9, ratio=1.2, nose=12.0, tilt=14.0),  # 40 is the first bin's upper edge
         _row("kinect1", 59.0, 1.3, refused=True),
         _row("kinect1", 55.0, 1.0, away=True, refused=True),
         _row("d435", 45.0, 1.0, ratio=1.5, heading=6.0),
@@ -104,7 +105,9 @@ def test_the_camera_table_counts_each_value_in_exactly_one_bin():
         tuple(c.strip() for c in ln.strip("|").split("|")[:2]): ln for ln in lines if ln.startswith("| ")
     }
     first = table[("kinect1", "elevation 30-40 deg")].strip("|").split("|")
-    assert [c.strip() for c in first[2:]] == ["2", "1.100", "1.180", "1.200", "1/2", "0/2", "0/2", "0/0"]
+    assert [c.strip() for c in first[2:]] == [
+        "2", "1.100", "1.180", "1.200", "1/2", "0/2", "0/2", "0/0", "+5.5", "1/2"
+    ]  # fmt: skip
     middle = table[("kinect1", "elevation 40-50 deg")].strip("|").split("|")
     assert middle[2].strip() == "0"  # 40 lies in the first bin only
     total = sum(
@@ -113,11 +116,14 @@ def test_the_camera_table_counts_each_value_in_exactly_one_bin():
     )
     assert total == 3  # the three faces, each in one bin
     last = table[("kinect1", "elevation 50-60 deg")].strip("|").split("|")
-    assert [c.strip() for c in last[2:]] == ["1", "-", "-", "-", "0/0", "0/0", "1/1", "1/1"]
+    assert [c.strip() for c in last[2:]] == ["1", "-", "-", "-", "0/0", "0/0", "1/1", "1/1", "-", "0/0"]
     far = table[("kinect1", "distance 1.1-1.3 m")].strip("|").split("|")
     assert far[2].strip() == "1" and far[8].strip() == "1/1"
     d = table[("d435", "elevation 40-50 deg")].strip("|").split("|")
-    assert [c.strip() for c in d[2:]] == ["1", "1.500", "1.500", "1.500", "0/1", "1/1", "0/1", "0/0"]
+    # a run without the tilt's column (before it was recorded): no tilt, none counted
+    assert [c.strip() for c in d[2:]] == [
+        "1", "1.500", "1.500", "1.500", "0/1", "1/1", "0/1", "0/0", "-", "0/0"
+    ]  # fmt: skip
 
 
 def test_the_cli_runs_a_small_population_with_the_camera_spread(tmp_path):

@@ -210,6 +210,57 @@ def test_fit_tilt_recovers_the_axis_of_a_cylinder(alpha_deg):
     assert res.shift == pytest.approx(0.08, abs=0.0015)
 
 
+def _cylinder_face(alpha: float, rng: np.random.Generator, n: int = 3000):
+    """Points of a face-like cylinder (radius 8 cm, axis tilted by ``alpha``) in front of which a
+    nose tip stands 25 mm: the points, the tip, and the symmetry plane's normal u."""
+    u, v, w = tilt_frame([math.cos(0.4), math.sin(0.4), 0.0], alpha).T
+    base = np.array([0.1, 0.2, 0.3])  # where the nose meets the face
+    ang, h = rng.uniform(-0.8, 0.8, n), rng.uniform(-0.06, 0.06, n)
+    pts = base - 0.08 * v + 0.08 * (np.sin(ang)[:, None] * u + np.cos(ang)[:, None] * v) + h[:, None] * w
+    return pts + rng.normal(0, 0.0005, pts.shape), base + 0.025 * v, u
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    alpha_deg=st.floats(-15.0, 15.0),
+    seed=st.integers(0, 2**16),
+    n_nose=st.integers(1, 400),
+)
+def test_fit_tilt_leaves_out_the_nose_whatever_it_is(alpha_deg, seed, n_nose):
+    """Any points within NOSE_EXCLUSION of the tip and NOSE_HALF_WIDTH of the symmetry plane (a
+    nose of any shape, its shadow's edge, noise) leave the tilt's fit as it was without them, bit
+    for bit; they are counted as excluded (against a brute-force count); the paper's fit
+    (``nose_exclusion=0``) keeps them."""
+    from knitcap.head.tilt import NOSE_EXCLUSION, NOSE_HALF_WIDTH
+
+    rng = np.random.default_rng(seed)
+    face, tip, u = _cylinder_face(math.radians(alpha_deg), rng, n=1200)
+    rel = face - tip
+    face = face[~((np.abs(rel @ u) < NOSE_HALF_WIDTH) & (np.linalg.norm(rel, axis=1) < NOSE_EXCLUSION))]
+    # junk in the nose's zone: uniform in the ball of the exclusion's radius, clipped to the slab
+    d = rng.normal(size=(n_nose, 3))
+    radii = NOSE_EXCLUSION * 0.999 * rng.uniform(size=(n_nose, 1)) ** (1 / 3)
+    d *= radii / np.linalg.norm(d, axis=1)[:, None]
+    across = d @ u
+    d -= np.outer(across * (1.0 - 0.999 * NOSE_HALF_WIDTH / np.maximum(np.abs(across), NOSE_HALF_WIDTH)), u)
+    junk = tip + d
+    assert np.all(np.abs((junk - tip) @ u) < NOSE_HALF_WIDTH)
+    assert np.all(np.linalg.norm(junk - tip, axis=1) < NOSE_EXCLUSION)
+    without = fit_tilt(face, tip, u, max_points=10**6)
+    with_nose = fit_tilt(np.vstack([face, junk]), tip, u, max_points=10**6)
+    assert (with_nose.alpha, with_nose.shift, with_nose.mse) == (without.alpha, without.shift, without.mse)
+    assert with_nose.n_nose_excluded == n_nose and without.n_nose_excluded == 0
+    kept = fit_tilt(np.vstack([face, junk]), tip, u, max_points=10**6, nose_exclusion=0.0)
+    assert kept.n_nose_excluded == 0 and kept.n_points == with_nose.n_points
+
+
+def test_fit_tilt_rejects_an_impossible_nose_exclusion():
+    face, tip, u = _cylinder_face(0.0, np.random.default_rng(0))
+    for bad in (-0.01, math.nan, 0.07, 0.1):
+        with pytest.raises(KnitcapError, match="nose left out of the tilt fit"):
+            fit_tilt(face, tip, u, nose_exclusion=bad)
+
+
 # ------------------------------------------------------------------ (d) heuristics, eq. (1)
 def test_initial_ellipsoid_follows_eq1():
     rot = tilt_frame([1.0, 0.0, 0.0], 0.0)

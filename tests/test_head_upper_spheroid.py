@@ -135,7 +135,9 @@ def test_a_tall_and_a_long_head_are_fitted_near_their_best_spheroid(length, heig
     """A procedural head taller than long (and one longer than tall), three placements through the
     Kinect v1 model: the spheroid taken from the triaxial refinement stays within 1.2 times the head's
     best spheroid's RMSD over the true upper head on every placement; on the tall head, whose length a
-    spheroid refined directly overestimates (ratio 1.22-1.40 here), it gains at least 0.15 on average."""
+    spheroid refined directly overestimates (ratio 1.27-1.40 here), it gains at least 0.15 on average.
+    With the fit's own generations: at 40, CMA-ES had not settled on the long head's first placement,
+    whose ratio then moved 1.17 -> 1.26 with a tilt 0.5 degrees different (1.05 -> 1.03 at 60)."""
     from knitcap.studies.head_fit.population import Placement
     from knitcap.studies.head_fit.subjects import MannequinSpec, build_subject
     from knitcap.studies.head_fit.trials import run_population_trial
@@ -148,7 +150,7 @@ def test_a_tall_and_a_long_head_are_fitted_near_their_best_spheroid(length, heig
     for i, (yaw, x) in enumerate([(-12.0, -0.04), (3.0, 0.0), (15.0, 0.05)]):
         pl = Placement(i, yaw, x, 0.02, 100 + i, False)
         for tri in (True, False):
-            rec = run_population_trial(subject, pl, "kinect1", generations=40, fit_options={"triaxial": tri})
+            rec = run_population_trial(subject, pl, "kinect1", fit_options={"triaxial": tri})
             assert not rec["refused"], rec["reason"]
             ratios[tri].append(rec["ratio"])
             assert math.isnan(rec["triaxial_b_mm"]) != tri

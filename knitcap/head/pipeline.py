@@ -289,6 +289,8 @@ def fit_head(
             "symmetry_measure": sym.measure,
             "nose_ncc": sym.ncc,
             "tilt_alpha_deg": math.degrees(tilt.alpha),
+            "tilt_points": tilt.n_points,
+            "tilt_nose_points_excluded": tilt.n_nose_excluded,
             "gamma_prime_deg": math.degrees(float(ref.params[1])),
             "prior": None if prior is None else prior.to_dict(),
             "silhouette_rays": 0 if free is None else len(free),

@@ -4,6 +4,13 @@
 this end, we vary both the shift of the cylinder along v and the rotation about u, and set alpha to
 the rotation angle that minimizes the mean squared distance of the points from the cylinder."
 
+Beyond the paper: the nose is left out of the fit (the points within :data:`NOSE_HALF_WIDTH` of
+the symmetry plane and :data:`NOSE_EXCLUSION` of the tip). A nose stands 10-30 mm in front of the
+face's cylinder, and how much of its ridge and underside the camera sees changes with the camera's
+height, so it pulled alpha with the view. Measured on the tuning population seen from a spread of
+cameras (0.7-1.3 m, 30-60 degrees: ``scripts/head_fit_tuning.py run --camera-spread``; the figures
+in docs/results/head-fit-population.md, "The tilt").
+
 The cylinder's axis lies in the symmetry plane, along w(alpha) = (0, -sin alpha, cos alpha) in the
 frame (u, v, up) of the symmetry plane, passing ``shift`` metres behind the nose tip along v. The
 distance of a point from it is | distance to the axis - radius |. Both parameters are searched on a
@@ -28,12 +35,14 @@ FloatArray = NDArray[np.float64]
 @dataclass(frozen=True)
 class TiltResult:
     """alpha (rad; positive tilts the face upwards), the best shift (m) and its mean squared
-    distance (m^2), and how many points were fitted."""
+    distance (m^2), how many points lay in the region around the nose, and how many of those were
+    the nose, left out (:data:`NOSE_EXCLUSION`)."""
 
     alpha: float
     shift: float
     mse: float
     n_points: int
+    n_nose_excluded: int = 0
 
 
 def cylinder_mse(local: ArrayLike, alphas: ArrayLike, shifts: ArrayLike, radius: float) -> FloatArray:
@@ -61,6 +70,13 @@ def cylinder_mse(local: ArrayLike, alphas: ArrayLike, shifts: ArrayLike, radius:
         out[i] = np.mean(buf, axis=1)
     return out
 
+
+#: The nose left out of the tilt's fit (module docstring): the points within this distance (m) of
+#: the nose tip and :data:`NOSE_HALF_WIDTH` of the symmetry plane. 45 mm covers a nose's tip, ridge
+#: and underside (10-30 mm deep, 35-55 mm long); 30 mm was also tried (docs/results/head-fit-population.md).
+NOSE_EXCLUSION = 0.045
+#: Half the width (m) of the nose left out of the tilt's fit: a nose is 30-40 mm wide at its wings.
+NOSE_HALF_WIDTH = 0.02
 
 #: The branch and bound's blocks: this many alphas by this many shifts (:func:`grid_argmin`).
 BLOCK = (9, 5)
@@ -140,9 +156,12 @@ def fit_tilt(
     alpha_step_deg: float = 0.5,
     shift_step: float = 0.001,
     max_points: int = 1500,
+    nose_exclusion: float = NOSE_EXCLUSION,
 ) -> TiltResult:
     """alpha by the fixed-radius cylinder fit to the points within ``region`` metres of the nose
-    tip (paper §III-A); ``normal`` is the symmetry plane's unit normal u (horizontal)."""
+    tip (paper §III-A), less the nose itself (the points within ``nose_exclusion`` m of the tip and
+    :data:`NOSE_HALF_WIDTH` of the symmetry plane; 0: the paper's fit, the nose kept); ``normal`` is
+    the symmetry plane's unit normal u (horizontal)."""
     p = np.asarray(points, float)
     nose = np.asarray(nose_tip, float)
     u = np.asarray(normal, float)
@@ -156,14 +175,27 @@ def fit_tilt(
     near = np.linalg.norm(rel, axis=1) < region
     if near.sum() < 30:
         raise KnitcapError(f"too few points around the nose for the tilt fit ({int(near.sum())})")
+    if not (math.isfinite(nose_exclusion) and 0.0 <= nose_exclusion < region):
+        raise KnitcapError(
+            f"the nose left out of the tilt fit must be 0 to {region} m (the region), got {nose_exclusion}"
+        )
     sel = np.flatnonzero(near)
+    n_region = len(sel)
+    n_nose = 0
+    if nose_exclusion > 0:
+        r_sel = rel[sel]
+        nose_pts = (np.abs(r_sel @ u) < NOSE_HALF_WIDTH) & (np.linalg.norm(r_sel, axis=1) < nose_exclusion)
+        sel = sel[~nose_pts]
+        n_nose = int(np.count_nonzero(nose_pts))
+        if len(sel) < 30:
+            raise KnitcapError(f"too few points beside the nose for the tilt fit ({len(sel)})")
     if len(sel) > max_points:  # an even subsample: every k-th point
         sel = sel[:: math.ceil(len(sel) / max_points)]
     local = np.stack([rel[sel] @ u, rel[sel] @ v, rel[sel] @ up], axis=1)
     alphas = np.radians(np.arange(-alpha_range_deg, alpha_range_deg + 1e-9, alpha_step_deg))
     shifts = np.arange(radius - 0.03, radius + 0.03 + 1e-12, shift_step)
     i, j, mse = grid_argmin(local, alphas, shifts, radius)
-    return TiltResult(alpha=float(alphas[i]), shift=float(shifts[j]), mse=mse, n_points=int(near.sum()))
+    return TiltResult(float(alphas[i]), float(shifts[j]), mse, n_region, n_nose)
 
 
 def tilt_frame(normal: ArrayLike, alpha: float) -> FloatArray:

@@ -27,6 +27,10 @@ from knitcap.studies.head_fit.population import (
 from knitcap.studies.head_fit.trials import NOSE_SEEN_READINGS
 
 TARGETS = {"median_ratio": 1.15, "worst_ratio": 1.3, "nose_mm": 10.0, "heading_deg": 5.0}
+#: A fit whose tilt is off by more than this (deg) is counted (no target in issue 14; the paper
+#: reports the SD of alpha, 0.95 deg, and a cap pulled 10 degrees off the head's crown is a visible
+#: error).
+TILT_FLAG_DEG = 10.0
 FACE_RANGE_DEG = 25.0
 
 
@@ -56,6 +60,10 @@ def sensor_summary(rows: list[dict[str, Any]], sensor: str) -> dict[str, Any]:
     wrong = (nose > TARGETS["nose_mm"]) | (head > TARGETS["heading_deg"])
     refused_faces = len(faces) - len(fitted)
     away_refused = sum(r["refused"] for r in away)
+    # the tilt (alpha) against the head's up; a run without the column has none
+    tilted = [r for r in fitted if "tilt_error_deg" in r]
+    tilt = np.array([r["tilt_error_deg"] for r in tilted], float)
+    tilt_sd = tilt_sd_per_head(tilted)
 
     def q(x: np.ndarray, p: float) -> float:
         return float(np.percentile(x, p)) if len(x) else math.nan
@@ -82,6 +90,15 @@ def sensor_summary(rows: list[dict[str, Any]], sensor: str) -> dict[str, Any]:
         "median_heading_deg": q(head, 50),
         "max_heading_deg": float(head.max()) if len(head) else math.nan,
         "heading_over_5deg": int(np.sum(head > TARGETS["heading_deg"])),
+        "median_tilt_deg": q(tilt, 50),
+        "median_abs_tilt_deg": q(np.abs(tilt), 50),
+        "p95_abs_tilt_deg": q(np.abs(tilt), 95),
+        "max_abs_tilt_deg": float(np.abs(tilt).max()) if len(tilt) else math.nan,
+        "tilt_over_10deg": int(np.sum(np.abs(tilt) > TILT_FLAG_DEG)),
+        # the paper's repeatability (§VII-A: SD of alpha 0.95 deg over one head's ten placements),
+        # per head: the median and the largest over the heads
+        "tilt_sd_per_head_median_deg": q(tilt_sd, 50),
+        "tilt_sd_per_head_max_deg": float(tilt_sd.max()) if len(tilt_sd) else math.nan,
         "nose_hidden_warned": int(np.sum(warned)),
         "nose_hidden_warned_wrong": int(np.sum(warned & wrong)),
         "wrong_not_warned": int(np.sum(~warned & wrong)),
@@ -105,6 +122,15 @@ def sensor_summary(rows: list[dict[str, Any]], sensor: str) -> dict[str, Any]:
     return out
 
 
+def tilt_sd_per_head(rows: list[dict[str, Any]]) -> np.ndarray:
+    """The standard deviation (ddof = 1) of ``tilt_error_deg`` over each head's rows (one sensor's
+    fits), for the heads with two fits or more: the paper's repeatability of alpha, per head."""
+    by: dict[str, list[float]] = {}
+    for r in rows:
+        by.setdefault(r["subject"], []).append(float(r["tilt_error_deg"]))
+    return np.array([np.std(v, ddof=1) for v in by.values() if len(v) >= 2], float)
+
+
 def per_head_table(rows: list[dict[str, Any]], subjects: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """One row per head and sensor."""
     out = []
@@ -114,6 +140,7 @@ def per_head_table(rows: list[dict[str, Any]], subjects: list[dict[str, Any]]) -
             faces = [r for r in mine if not r["away"]]
             fit = [r for r in faces if not r["refused"]]
             ratio = [r["ratio"] for r in fit]
+            tilt_fit = [r for r in fit if "tilt_error_deg" in r]
             out.append(
                 {
                     "head": s["name"],
@@ -128,6 +155,12 @@ def per_head_table(rows: list[dict[str, Any]], subjects: list[dict[str, Any]]) -
                     "nose_mm_max": float(np.max([r["nose_error_mm"] for r in fit])) if fit else math.nan,
                     "heading_deg_max": float(np.max([r["heading_error_deg"] for r in fit]))
                     if fit
+                    else math.nan,
+                    "tilt_deg_median": float(np.median([r["tilt_error_deg"] for r in tilt_fit]))
+                    if tilt_fit
+                    else math.nan,
+                    "tilt_deg_sd": float(np.std([r["tilt_error_deg"] for r in tilt_fit], ddof=1))
+                    if len(tilt_fit) >= 2
                     else math.nan,
                     "faces_refused": len(faces) - len(fit),
                     "faces": len(faces),
@@ -173,6 +206,11 @@ def _csv(rows: list[dict[str, Any]]) -> bytes:
     for r in rows:
         w.writerow({k: r.get(k, "") for k in keys})
     return buf.getvalue().encode()
+
+
+def _signed(x: float | None, nd: int = 1) -> str:
+    """``x`` with its sign (``-`` for None or NaN)."""
+    return "-" if x is None or not math.isfinite(x) else f"{x:+.{nd}f}"
 
 
 def _fmt(x: float, nd: int = 2) -> str:
@@ -252,6 +290,9 @@ def markdown(
         "the same, nose in the data (max mm)",
         "median heading deg",
         "faces with heading > 5 deg",
+        "tilt deg: median, median / max of its size",
+        "faces with tilt > 10 deg",
+        "tilt SD per head deg: median / max (paper 0.95)",
         "median true RMSD mm",
         "median fit CPU s",
         "warned: nose may be hidden (wrong among them)",
@@ -273,6 +314,11 @@ def markdown(
                     f"{s['nose_over_10mm_seen']}/{s['fitted_nose_seen']} ({_fmt(s['max_nose_mm_seen'], 1)})",
                     _fmt(s["median_heading_deg"], 1),
                     f"{s['heading_over_5deg']}/{s['fitted']}",
+                    f"{_signed(s.get('median_tilt_deg'))}, {_fmt(s.get('median_abs_tilt_deg', math.nan), 1)}"
+                    f" / {_fmt(s.get('max_abs_tilt_deg', math.nan), 1)}",
+                    f"{s.get('tilt_over_10deg', 0)}/{s['fitted']}",
+                    f"{_fmt(s.get('tilt_sd_per_head_median_deg', math.nan), 1)}"
+                    f" / {_fmt(s.get('tilt_sd_per_head_max_deg', math.nan), 1)}",
                     _fmt(s["median_rmsd_true_mm"]),
                     _fmt(s["cpu_s_median"]),
                     f"{s.get('nose_hidden_warned', 0)}/{s['fitted']} "
@@ -317,6 +363,7 @@ def markdown(
         "ratio max",
         "nose max mm",
         "heading max deg",
+        "tilt median deg (SD)",
         "faces refused",
         "away refused",
     ]
@@ -340,6 +387,7 @@ def markdown(
                     _fmt(h["ratio_max"], 3),
                     _fmt(h["nose_mm_max"], 1),
                     _fmt(h["heading_deg_max"], 1),
+                    f"{_signed(h.get('tilt_deg_median'))} ({_fmt(h.get('tilt_deg_sd', math.nan), 1)})",
                     f"{h['faces_refused']}/{h['faces']}",
                     f"{h['away_refused']}/{h['away']}",
                 ]
@@ -414,6 +462,8 @@ def camera_table(rows: list[dict[str, Any]], sensors: list[str]) -> list[str]:
         "heading > 5 deg",
         "faces refused",
         "turned away refused",
+        "median tilt deg",
+        "tilt > 10 deg",
     ]
     out = [
         "By the camera's elevation and distance (each placement drew its own camera):",
@@ -438,6 +488,7 @@ def camera_table(rows: list[dict[str, Any]], sensors: list[str]) -> list[str]:
             fitted = [r for r in faces if not r["refused"]]
             away = [r for r in sel if r["away"]]
             ratio = np.array([r["ratio"] for r in fitted], float)
+            tilt = np.array([r["tilt_error_deg"] for r in fitted if "tilt_error_deg" in r], float)
             cells = [
                 sensor,
                 f"{kind} {lo:g}-{hi:g} {unit}",
@@ -449,6 +500,8 @@ def camera_table(rows: list[dict[str, Any]], sensors: list[str]) -> list[str]:
                 f"{sum(r['heading_error_deg'] > 5 for r in fitted)}/{len(fitted)}",
                 f"{sum(bool(r['refused']) for r in faces)}/{len(faces)}",
                 f"{sum(bool(r['refused']) for r in away)}/{len(away)}",
+                _signed(float(np.median(tilt))) if len(tilt) else "-",
+                f"{int(np.sum(np.abs(tilt) > TILT_FLAG_DEG))}/{len(tilt)}",
             ]
             out.append("| " + " | ".join(cells) + " |")
     return out

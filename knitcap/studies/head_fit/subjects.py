@@ -298,3 +298,12 @@ def heading_error_deg(v_fit: FloatArray, v_true: FloatArray) -> float:
     """The horizontal angle between two face directions, degrees."""
     a = math.atan2(v_fit[1], v_fit[0]) - math.atan2(v_true[1], v_true[0])
     return abs(math.degrees((a + math.pi) % (2 * math.pi) - math.pi))
+
+
+def tilt_error_deg(w_fit: FloatArray, head2world: FloatArray) -> float:
+    """The fit's tilt error (paper §III-A's alpha against the truth), degrees: the angle of the fitted
+    up axis ``w_fit`` (world) from the head's own up (+z of the mesh, which stands upright on the
+    table) about the head's left-right axis, signed like alpha (positive: the fitted face tilted
+    upwards, its up axis leaning back). ``head2world`` is the mesh's pose (its rotation is read)."""
+    _, y, z = (np.asarray(head2world, float)[:3, :3].T @ np.asarray(w_fit, float)).tolist()
+    return math.degrees(math.atan2(-y, z))

@@ -14,7 +14,7 @@ from knitcap.head.camera import DepthFrame
 from knitcap.head.fit_defaults import GENERATIONS
 from knitcap.studies.head_fit.cache import StudyCache, frame_key
 from knitcap.studies.head_fit.population import Placement
-from knitcap.studies.head_fit.subjects import Subject, heading_error_deg, punch_holes
+from knitcap.studies.head_fit.subjects import Subject, heading_error_deg, punch_holes, tilt_error_deg
 
 
 def camera_of(placement: Placement) -> np.ndarray:
@@ -184,6 +184,9 @@ def run_population_trial(
         rim_incidence_deg=math.nan if rim_deg is None else rim_deg,
         rmsd_visible_mm=1000 * head.extra["rmsd_upper_head"],
         alpha_deg=math.degrees(e.angles[0]),
+        # the tilt against the head's own up: alpha of a head standing upright is 0 (the study's
+        # placements turn a head about the vertical only)
+        tilt_error_deg=tilt_error_deg(e.w, f.mesh2world),
     )
     return rec
 
