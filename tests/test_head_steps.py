@@ -266,7 +266,9 @@ def test_initial_ellipsoid_follows_eq1():
     rot = tilt_frame([1.0, 0.0, 0.0], 0.0)
     nose = np.array([0.0, 0.1, -0.03])
     pts = RNG.uniform([-0.08, -0.1, -0.1], [0.08, 0.1, 0.12], size=(5000, 3))
-    init = initial_ellipsoid(pts, nose, rot, vertical_percentile=90, width_percentile=80)
+    init = initial_ellipsoid(
+        pts, nose, rot, vertical_percentile=90, width_percentile=80, width_above_nose=False
+    )  # the paper's heuristic: the half-width from every head point
     heights = pts[:, 2] - nose[2]
     d_vert = np.percentile(heights[heights > 0], 90)
     a = np.percentile(np.abs(pts[:, 0] - nose[0]), 80)
@@ -274,6 +276,33 @@ def test_initial_ellipsoid_follows_eq1():
     assert e.b == pytest.approx(0.75 * d_vert) and e.c == pytest.approx(0.75 * d_vert)
     assert e.a == pytest.approx(a)
     assert np.allclose(e.center, nose - e.b * np.array([0, 1, 0]) + e.c / 3 * np.array([0, 0, 1]))
+
+
+def test_the_initial_half_width_is_the_head_s_not_the_shoulders():
+    """A head (the upper half of a spheroid, a = 75 mm, above a neck) on shoulders 36 cm wide,
+    13 cm below the nose: by default the half-width comes from the points above the nose tip
+    (checked against their percentile, taken here) and is the head's; the paper's heuristic over
+    every head point gives the shoulders'."""
+    rng = np.random.default_rng(4)
+    rot = tilt_frame([1.0, 0.0, 0.0], 0.0)
+    d = rng.normal(size=(4000, 3))
+    d /= np.linalg.norm(d, axis=1)[:, None]
+    skull = d[d[:, 2] > -0.3] * [0.075, 0.1, 0.1]  # centred at the origin, the nose 3 cm below it
+    nose = np.array([0.0, 0.1, -0.03])
+    neck = np.column_stack(
+        [rng.uniform(-0.05, 0.05, 800), rng.uniform(-0.04, 0.04, 800), rng.uniform(-0.14, -0.05, 800)]
+    )
+    shoulders = np.column_stack(
+        [rng.uniform(-0.18, 0.18, 1500), rng.uniform(-0.12, 0.02, 1500), rng.uniform(-0.19, -0.16, 1500)]
+    )
+    pts = np.vstack([skull, neck, shoulders])
+    got = initial_ellipsoid(pts, nose, rot)
+    above = pts[pts[:, 2] > nose[2]]
+    assert got.half_width == pytest.approx(np.percentile(np.abs(above[:, 0] - nose[0]), 95))
+    assert 0.06 < got.ellipsoid.a < 0.076
+    paper = initial_ellipsoid(pts, nose, rot, width_above_nose=False)
+    assert paper.ellipsoid.a > 0.13  # the shoulders' width
+    assert paper.d_vert == got.d_vert  # the height is measured above the nose either way
 
 
 # ------------------------------------------------------------------ (e) refinement
