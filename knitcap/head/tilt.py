@@ -8,8 +8,10 @@ Beyond the paper: the nose is left out of the fit (the points within :data:`NOSE
 the symmetry plane and :data:`NOSE_EXCLUSION` of the tip). A nose stands 10-30 mm in front of the
 face's cylinder, and how much of its ridge and underside the camera sees changes with the camera's
 height, so it pulled alpha with the view. Measured on the tuning population seen from a spread of
-cameras (0.7-1.3 m, 30-60 degrees: ``scripts/head_fit_tuning.py run --camera-spread``; the figures
-in docs/results/head-fit-population.md, "The tilt").
+cameras (0.7-1.3 m, 30-60 degrees: ``scripts/head_fit_tuning.py run --camera-spread``), the
+largest tilt error per sensor went 11.5-12.5 -> 8.0-9.0 degrees; on the report population seen so,
+25.5 / 15.0 / 23.5 -> 12.0 / 8.5 / 14.9 (docs/results/head-fit-population.md, the section "This
+version: the nose left out of the tilt, ...").
 
 The cylinder's axis lies in the symmetry plane, along w(alpha) = (0, -sin alpha, cos alpha) in the
 frame (u, v, up) of the symmetry plane, passing ``shift`` metres behind the nose tip along v. The
