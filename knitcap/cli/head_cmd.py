@@ -12,7 +12,7 @@ from knitcap.cli.app import app
 from knitcap.cli.head_options import no_triaxial_option, outline_weight_option, rim_incidence_option
 from knitcap.errors import KnitcapError
 from knitcap.fileio import Format
-from knitcap.head.fit_defaults import GENERATIONS
+from knitcap.head.fit_defaults import GENERATIONS, PAPER_CAMERA_DISTANCE_M, PAPER_CAMERA_ELEVATION_DEG
 from knitcap.head.fit_defaults import MAX_POINTS as MAX_POINTS_DEFAULT
 
 #: Upper bounds of the size options (no typo passes them).
@@ -78,8 +78,12 @@ def render_depth_cmd(
     ),
     table: bool = typer.Option(True, "--table/--no-table", help="Put the mannequin on its base on a table."),
     noise: bool = typer.Option(True, "--noise/--no-noise", help="The sensor's noise (off: true depths)."),
-    distance: float = typer.Option(0.9, "--distance", help="Camera distance from the head position, m."),
-    elevation: float = typer.Option(45.0, "--elevation", help="Camera's downward viewing angle, degrees."),
+    distance: float = typer.Option(
+        PAPER_CAMERA_DISTANCE_M, "--distance", help="Camera distance from the head position, m."
+    ),
+    elevation: float = typer.Option(
+        PAPER_CAMERA_ELEVATION_DEG, "--elevation", help="Camera's downward viewing angle, degrees."
+    ),
 ) -> None:
     """Render depth frames of a head with a virtual sensor (paper §VII-A set-up); writes the frame
     and its ground truth in OUT.truth.json (and OUT.camera2world.json for camera-frame outputs)."""

@@ -16,6 +16,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from knitcap.errors import KnitcapError
+from knitcap.head.fit_defaults import PAPER_CAMERA_DISTANCE_M, PAPER_CAMERA_ELEVATION_DEG
 
 FloatArray = NDArray[np.float64]
 
@@ -65,7 +66,9 @@ def look_at(eye: ArrayLike, target: ArrayLike, up: ArrayLike = (0.0, 0.0, 1.0)) 
 
 
 def default_camera_pose(
-    target: ArrayLike = (0.0, 0.0, 0.0), distance: float = 0.9, elevation_deg: float = 45.0
+    target: ArrayLike = (0.0, 0.0, 0.0),
+    distance: float = PAPER_CAMERA_DISTANCE_M,
+    elevation_deg: float = PAPER_CAMERA_ELEVATION_DEG,
 ) -> FloatArray:
     """The paper's setup (§VII-A): the camera ``distance`` metres from ``target``, looking
     ``elevation_deg`` down at it, from the +y side (a head at yaw 0 faces +y, i.e. the camera)."""

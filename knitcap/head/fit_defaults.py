@@ -1,11 +1,12 @@
-"""The head fit's default budget: how long Active-CMA-ES refines and on how many points.
+"""The head fit's default budget: how long Active-CMA-ES refines and on how many points; and the
+paper's camera, the default of the rendered frames and the studies.
 
 Kept free of NumPy so that the command line can show the defaults without importing the fit.
 """
 
 from __future__ import annotations
 
-__all__ = ["GENERATIONS", "MAX_POINTS"]
+__all__ = ["GENERATIONS", "MAX_POINTS", "PAPER_CAMERA_DISTANCE_M", "PAPER_CAMERA_ELEVATION_DEG"]
 
 #: Default generations (of lambda = 8). The paper's 30 sufficed for its four variables; with b = c
 #: free and the outline's term the landscape is a long valley (b against C_v and C_w) that 30
@@ -19,3 +20,8 @@ GENERATIONS = 60
 #: Default number of upper-head points CMA-ES evaluates (a seeded subsample): 1,000 fit as well as
 #: 2,000 on the tuning population (median ratios within 0.01) at half the cost of a generation.
 MAX_POINTS = 1000
+#: The paper's camera (§VII-A): its distance (m) from the head and its downward viewing angle
+#: (degrees): the defaults of :func:`knitcap.head.camera.default_camera_pose`, ``render-depth`` and
+#: the head-fit studies.
+PAPER_CAMERA_DISTANCE_M = 0.9
+PAPER_CAMERA_ELEVATION_DEG = 45.0

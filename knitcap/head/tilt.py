@@ -74,10 +74,11 @@ def cylinder_mse(local: ArrayLike, alphas: ArrayLike, shifts: ArrayLike, radius:
 
 
 #: The nose left out of the tilt's fit (module docstring): the points within this distance (m) of
-#: the nose tip and :data:`NOSE_HALF_WIDTH` of the symmetry plane. 45 mm covers a nose's tip, ridge
-#: and underside (10-30 mm deep, 35-55 mm long); 30 mm was also tried (docs/results/head-fit-population.md).
+#: the nose tip and :data:`NOSE_HALF_WIDTH` of the symmetry plane. Chosen on the tuning population
+#: against 30 mm (docs/results/head-fit-population.md); the study's noses stand 10-30 mm out.
 NOSE_EXCLUSION = 0.045
-#: Half the width (m) of the nose left out of the tilt's fit: a nose is 30-40 mm wide at its wings.
+#: Half the width (m) of the nose left out of the tilt's fit; not tuned on its own (only the
+#: exclusion's radius was varied).
 NOSE_HALF_WIDTH = 0.02
 
 #: The branch and bound's blocks: this many alphas by this many shifts (:func:`grid_argmin`).

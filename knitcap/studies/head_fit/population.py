@@ -39,6 +39,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from knitcap.head.fit_defaults import PAPER_CAMERA_DISTANCE_M, PAPER_CAMERA_ELEVATION_DEG
 from knitcap.studies.head_fit.subjects import MannequinSpec, ScanSpec
 
 STREAMS = {"tuning": 11, "report": 23}
@@ -48,8 +49,8 @@ YAW_RANGE_DEG = 25.0
 POSITION_RANGE_M = 0.10
 AWAY_RANGE_DEG = (90.0, 180.0)
 #: The paper's camera (§VII-A): its distance (m) from the table's centre and elevation (degrees).
-CAMERA_DISTANCE_M = 0.9
-CAMERA_ELEVATION_DEG = 45.0
+CAMERA_DISTANCE_M = PAPER_CAMERA_DISTANCE_M
+CAMERA_ELEVATION_DEG = PAPER_CAMERA_ELEVATION_DEG
 #: With ``camera_spread``: the ranges each placement's camera is drawn from. 0.7-1.3 m keeps the head
 #: within every sensor model's working range (the D435's starts at 0.28 m, the Kinects' at 0.5 m)
 #: and fills from about a third to a fifth of the image's height; 30-60 degrees above the head is

@@ -128,7 +128,12 @@ def tilt_sd_per_head(rows: list[dict[str, Any]]) -> np.ndarray:
     by: dict[str, list[float]] = {}
     for r in rows:
         by.setdefault(r["subject"], []).append(float(r["tilt_error_deg"]))
-    return np.array([np.std(v, ddof=1) for v in by.values() if len(v) >= 2], float)
+    return np.array([_sample_sd(v) for v in by.values() if len(v) >= 2], float)
+
+
+def _sample_sd(values: list[float]) -> float:
+    """The sample standard deviation (ddof = 1); NaN for fewer than two values."""
+    return float(np.std(values, ddof=1)) if len(values) >= 2 else math.nan
 
 
 def per_head_table(rows: list[dict[str, Any]], subjects: list[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -159,9 +164,7 @@ def per_head_table(rows: list[dict[str, Any]], subjects: list[dict[str, Any]]) -
                     "tilt_deg_median": float(np.median([r["tilt_error_deg"] for r in tilt_fit]))
                     if tilt_fit
                     else math.nan,
-                    "tilt_deg_sd": float(np.std([r["tilt_error_deg"] for r in tilt_fit], ddof=1))
-                    if len(tilt_fit) >= 2
-                    else math.nan,
+                    "tilt_deg_sd": _sample_sd([r["tilt_error_deg"] for r in tilt_fit]),
                     "faces_refused": len(faces) - len(fit),
                     "faces": len(faces),
                     "away_refused": sum(r["refused"] for r in mine if r["away"]),
