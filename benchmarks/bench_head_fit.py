@@ -31,7 +31,7 @@ def run(repeats: int = 5, subsample_sizes: tuple[int, ...] = (500, 1000, 2000, 1
     importlib.import_module("cma")  # timed: the cold-start cost of the first fit
     import_cma_s = time.perf_counter() - t0
     from knitcap.head.cloud_io import cloud_from_points
-    from knitcap.head.fit_defaults import GENERATIONS, MAX_POINTS
+    from knitcap.head.fit_defaults import GENERATIONS, MAX_GENERATIONS, MAX_POINTS
     from knitcap.head.mannequin import mannequin_mesh
     from knitcap.head.pipeline import fit_head
     from knitcap.head.scene import render_scene
@@ -48,13 +48,14 @@ def run(repeats: int = 5, subsample_sizes: tuple[int, ...] = (500, 1000, 2000, 1
             frames.append(cloud_from_points(f.points, viewpoint=f.viewpoint))
     render_s = (time.perf_counter() - t0) / len(frames)
     fit_head(frames[0], seed=1)  # warm-up
-    wall, cpu, steps = [], [], []
+    wall, cpu, steps, gens = [], [], [], []
     for pc in frames:
         w0, c0 = time.perf_counter(), time.process_time()
         head = fit_head(pc, seed=1)
         wall.append(time.perf_counter() - w0)
         cpu.append(time.process_time() - c0)
         steps.append(head.extra["fit"]["timings_s"])
+        gens.append(int(head.extra["fit"]["generations_run"]))
     per_step = {k: statistics.mean(s[k] for s in steps) for k in steps[0]}
     sub = {}
     for n in subsample_sizes:
@@ -69,12 +70,14 @@ def run(repeats: int = 5, subsample_sizes: tuple[int, ...] = (500, 1000, 2000, 1
         "benchmark": "head_fit",
         "what": "one 640x480 mannequin frame (kinect1 and d435, 0.9 m, 45 deg) to a fitted head: "
         "segmentation, face by evidence, tilt, initialisation, refinement with the defaults "
-        f"({GENERATIONS} generations of lambda 8 on at most {MAX_POINTS} points)",
+        f"({GENERATIONS} generations of lambda 8, then on until converged up to {MAX_GENERATIONS}, on at "
+        f"most {MAX_POINTS} points)",
         "repeats": repeats,
         "frames": len(frames),
         "fit_wall_s": {"mean": statistics.mean(wall), "max": max(wall), "min": min(wall)},
         "fit_cpu_s": {"mean": statistics.mean(cpu), "max": max(cpu)},
         "steps_wall_s": per_step,
+        "generations_run": {"mean": statistics.mean(gens), "max": max(gens), "min": min(gens)},
         "target_s": 0.5,
         # on a shared machine wall time includes waiting for the core; CPU time is the fit's own cost
         "meets_target_cpu": max(cpu) <= 0.5,

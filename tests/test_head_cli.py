@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from knitcap.cli import main
-from knitcap.head.fit_defaults import GENERATIONS
+from knitcap.head.fit_defaults import GENERATIONS, MAX_GENERATIONS
 from knitcap.head.model import load_head
 
 
@@ -40,7 +40,14 @@ def test_render_then_fit_writes_the_head_file(rendered, capsys):
     for key in ("center", "rotation", "semi_axes", "alpha", "beta", "gamma", "nose_tip", "symmetry_plane",
                 "rmsd_upper_head", "rmsd_history"):  # fmt: skip
         assert key in data
-    assert len(data["rmsd_history"]) == GENERATIONS + 1 == data["fit"]["generations"] + 1
+    # 60 generations at least, then on until converged (or 200)
+    fit = data["fit"]
+    run = fit["generations_run"]
+    assert fit["generations"] == GENERATIONS <= run <= MAX_GENERATIONS == fit["max_generations"]
+    assert len(data["rmsd_history"]) == run + 1
+    assert data["fit"]["converged"] is True or run == MAX_GENERATIONS
+    assert data["fit"]["evaluations"] == 1 + 8 * run
+    assert len((d / "h.csv").read_text().splitlines()) == 1 + run + 1  # the header, then index 0..run
     assert data["fit"]["outline_rays"] > 100  # the default --back outline found the head's outline
     printed = capsys.readouterr().out
     assert "rays graze the head" in printed
@@ -57,6 +64,18 @@ def test_render_then_fit_writes_the_head_file(rendered, capsys):
     assert (d / "h.csv").read_text().startswith("generation,rmsd_m")
     assert main(["trajectory", "--head", str(out), "--controls", "0.9,0.8,0.7,0.7,0.8,0.9",
                  "--out", str(d / "t.json")]) == 0  # fmt: skip
+
+
+def test_a_fixed_budget_is_the_paper_s(rendered, tmp_path):
+    """--max-generations equal to --generations: exactly that many generations, as the paper ran
+    (30); the run is not said to have converged or not."""
+    _, cloud = rendered
+    out = tmp_path / "h.json"
+    budget = ["--generations", "30", "--max-generations", "30"]
+    assert main(["fit-head", str(cloud), "--out", str(out), *budget]) == 0
+    fit = json.loads(out.read_text())["fit"]
+    assert (fit["generations"], fit["generations_run"], fit["max_generations"]) == (30, 30, 30)
+    assert fit["converged"] is None and fit["evaluations"] == 1 + 8 * 30
 
 
 def test_no_mirror_keeps_the_plane_the_measure_chose(rendered, tmp_path, capsys):

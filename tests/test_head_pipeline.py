@@ -9,7 +9,7 @@ import pytest
 
 from knitcap.errors import KnitcapError
 from knitcap.head.cloud_io import cloud_from_points
-from knitcap.head.fit_defaults import GENERATIONS
+from knitcap.head.fit_defaults import GENERATIONS, MAX_GENERATIONS
 from knitcap.head.mannequin import mannequin_head_model, mannequin_mesh
 from knitcap.head.pipeline import fit_head
 from knitcap.head.scene import render_scene
@@ -51,7 +51,9 @@ def test_mannequin_fit_matches_the_ground_truth(mannequin):
     world = upper @ scene.frame.mesh2world[:3, :3].T + scene.frame.mesh2world[:3, 3]
     assert np.sqrt(np.mean(e.signed_distance(world) ** 2)) < 0.006
     hist = head.extra["rmsd_history"]
-    assert len(hist) == GENERATIONS + 1 and hist[-1] < hist[0]
+    run = head.extra["fit"]["generations_run"]
+    assert GENERATIONS <= run <= MAX_GENERATIONS and len(hist) == run + 1 and hist[-1] < hist[0]
+    assert head.extra["fit"]["converged"] is True or run == MAX_GENERATIONS
     assert head.extra["rmsd_upper_head"] < 0.004
 
 

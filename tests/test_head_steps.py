@@ -332,7 +332,66 @@ def test_refinement_recovers_a_known_spheroid():
     assert np.all(np.diff(res.rmsd_history) <= 0)
     assert res.ellipsoid.a == pytest.approx(0.075, abs=5e-4)
     assert np.allclose(res.ellipsoid.center, truth.center, atol=1e-3)
-    assert res.evaluations == 1 + 60 * 8
+    assert res.generations >= 60 and res.converged is True
+    assert res.evaluations == 1 + res.generations * 8
+    assert len(res.rmsd_history) == res.generations + 1
+
+
+def _known_spheroid_problem(seed: int, n: int = 400):
+    """Points on the upper half of a known spheroid and an initial guess 1 cm too wide, turned and
+    moved (as above), from ``seed``."""
+    rng = np.random.default_rng(seed)
+    truth = Ellipsoid.from_angles(rng.uniform(-0.1, 0.1, 3), 0.05, 0.0, 0.25, [0.075, 0.1, 0.1])
+    pts = truth.surface_points(rng.uniform(0, math.pi / 2, n), rng.uniform(0, 2 * math.pi, n))
+    pts = pts + rng.normal(0.0, 0.002, pts.shape)  # a sensor's noise: the optimum is not exact
+    nose = truth.to_world([0.0, 0.1, -0.03])
+    c0, r0, _ = candidate_ellipsoids(truth, nose, [[0.075, math.radians(4), 0.008, -0.008]])
+    return Ellipsoid.from_rotation(c0[0], r0[0], [0.085, 0.1, 0.1]), nose, pts
+
+
+@settings(max_examples=8, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), cma_seed=st.integers(1, 10**6), tol=st.sampled_from([0.05, 0.02]))
+def test_the_refinement_goes_on_until_converged_and_no_longer(seed, cma_seed, tol):
+    init, nose, pts = _known_spheroid_problem(seed)
+    fixed = refine_ellipsoid(init, nose, pts, generations=10, max_generations=None, seed=cma_seed)
+    assert fixed.generations == 10 and fixed.converged is None and len(fixed.rmsd_history) == 11
+    res = refine_ellipsoid(init, nose, pts, generations=10, max_generations=400, step_tol=tol, seed=cma_seed)
+    assert res.converged is True and 10 <= res.generations < 400
+    assert res.evaluations == 1 + 8 * res.generations and len(res.rmsd_history) == res.generations + 1
+    # the same CMA-ES run: its first 10 generations are the fixed budget's, bit for bit
+    assert np.array_equal(res.rmsd_history[:11], fixed.rmsd_history)
+    # a larger cap changes nothing once converged: the run stopped at the first generation it had
+    more = refine_ellipsoid(init, nose, pts, generations=10, max_generations=800, step_tol=tol, seed=cma_seed)
+    assert more.generations == res.generations and np.array_equal(more.params, res.params)
+    if res.generations > 10:
+        # one generation short of it, the run is cut by the cap and had not converged
+        cut = refine_ellipsoid(
+            init, nose, pts, generations=10, max_generations=res.generations - 1, step_tol=tol, seed=cma_seed
+        )
+        assert cut.converged is False and cut.generations == res.generations - 1
+        assert np.array_equal(cut.rmsd_history, res.rmsd_history[:-1])
+    # converged means settled: a ten times tighter tolerance moves a, C_v and C_w by less than five of
+    # the stopping standard deviations (tol of the 1 cm scale)
+    tight = refine_ellipsoid(
+        init, nose, pts, generations=10, max_generations=800, step_tol=tol / 10, seed=cma_seed
+    )
+    assert tight.generations >= res.generations
+    assert np.max(np.abs(tight.params[[0, 2, 3]] - res.params[[0, 2, 3]])) < 5 * tol * 0.01
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"max_generations": -1}, "max_generations"),
+        ({"step_tol": 0.0}, "step tolerance"),
+        ({"step_tol": float("nan")}, "step tolerance"),
+        ({"step_tol": -0.1}, "step tolerance"),
+    ],
+)
+def test_an_impossible_budget_is_refused(kwargs, match):
+    init, nose, pts = _known_spheroid_problem(0, n=50)
+    with pytest.raises(KnitcapError, match=match):
+        refine_ellipsoid(init, nose, pts, generations=5, **kwargs)
 
 
 @settings(max_examples=30, deadline=None)

@@ -15,7 +15,7 @@ from knitcap.studies.head_fit import fit_best_spheroid, run_head_fit_study, uppe
 
 
 def test_small_study_writes_consistent_files(tmp_path):
-    study = run_head_fit_study(tmp_path, trials=2, generations=4, seed=3)
+    study = run_head_fit_study(tmp_path, trials=2, generations=4, max_generations=None, seed=3)
     names = [
         "head-fit-trials.csv",
         "head-fit-rmsd-per-generation.csv",
@@ -37,6 +37,22 @@ def test_small_study_writes_consistent_files(tmp_path):
     per_gen = list(csv.DictReader((tmp_path / "head-fit-rmsd-per-generation.csv").open()))
     assert len(per_gen) == 5  # generations 0..4
     assert float(per_gen[-1]["mannequin_mean_mm"]) == pytest.approx(vis.mean(), rel=0.2)
+
+
+def test_fig7_carries_a_converged_run_s_best_to_the_longest(tmp_path):
+    """Runs that go on until converged stop at different generations; the per-generation table runs
+    to the longest, each shorter run's best so far standing after its stop."""
+    study = run_head_fit_study(tmp_path, trials=3, generations=2, max_generations=400, seed=5)
+    runs = [t.generations_run for t in study.trials]
+    assert all(2 <= r < 400 for r in runs) and len(set(runs)) > 1  # they converged, at different times
+    assert [len(t.history_mm) for t in study.trials] == [r + 1 for r in runs]
+    per_gen = list(csv.DictReader((tmp_path / "head-fit-rmsd-per-generation.csv").open()))
+    assert len(per_gen) == max(runs) + 1
+    for g in (0, min(runs), max(runs)):
+        want = [t.history_mm[min(g, len(t.history_mm) - 1)] for t in study.trials]
+        assert float(per_gen[g]["mannequin_mean_mm"]) == pytest.approx(np.mean(want), abs=1e-4)
+    rows = list(csv.DictReader((tmp_path / "head-fit-trials.csv").open()))
+    assert [int(r["generations_run"]) for r in rows] == runs
 
 
 def test_study_needs_two_trials(tmp_path):

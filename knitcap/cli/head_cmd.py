@@ -9,14 +9,20 @@ from pathlib import Path
 import typer
 
 from knitcap.cli.app import app
-from knitcap.cli.head_options import no_triaxial_option, outline_weight_option, rim_incidence_option
+from knitcap.cli.head_options import (
+    check_budget,
+    generations_option,
+    max_generations_option,
+    no_triaxial_option,
+    outline_weight_option,
+    rim_incidence_option,
+)
 from knitcap.errors import KnitcapError
 from knitcap.fileio import Format
-from knitcap.head.fit_defaults import GENERATIONS, PAPER_CAMERA_DISTANCE_M, PAPER_CAMERA_ELEVATION_DEG
 from knitcap.head.fit_defaults import MAX_POINTS as MAX_POINTS_DEFAULT
+from knitcap.head.fit_defaults import PAPER_CAMERA_DISTANCE_M, PAPER_CAMERA_ELEVATION_DEG
 
 #: Upper bounds of the size options (no typo passes them).
-MAX_GENERATIONS = 1000
 MAX_POPSIZE = 1000
 MAX_POINTS = 1_000_000
 MAX_RENDER_FRAMES = 300
@@ -214,9 +220,8 @@ def fit_head_cmd(
         "--refuse-hidden-nose",
         help="Refuse a face whose nose may be in a hole of the data (default: fit it and warn).",
     ),
-    generations: int = typer.Option(
-        GENERATIONS, "--generations", help="Active-CMA-ES generations (paper: 30)."
-    ),
+    generations: int = generations_option(),
+    max_generations: int = max_generations_option(),
     popsize: int = typer.Option(8, "--popsize", help="Active-CMA-ES population (lambda)."),
     max_points: int = typer.Option(
         MAX_POINTS_DEFAULT, "--max-points", help="Upper-head points CMA-ES evaluates."
@@ -243,7 +248,7 @@ def fit_head_cmd(
     from knitcap.head.rosbag import parse_frames
     from knitcap.head.segment import parse_roi
 
-    generations = check_int("--generations", generations, 1, MAX_GENERATIONS)
+    generations, max_generations = check_budget(generations, max_generations)
     popsize = check_int("--popsize", popsize, 2, MAX_POPSIZE)
     max_points = check_int("--max-points", max_points, 50, MAX_POINTS)
     seed = check_seed("--seed", seed)
@@ -295,6 +300,7 @@ def fit_head_cmd(
         pc,
         roi=box,
         generations=generations,
+        max_generations=max_generations,
         popsize=popsize,
         max_points=max_points,
         seed=seed,

@@ -1,11 +1,48 @@
-"""The options of the head fit's unseen back that ``fit-head`` and ``study head-fit`` share (one
-definition, so that their names, defaults and help stay the same in both)."""
+"""The options of the head fit (its unseen back, its budget) that ``fit-head`` and ``study
+head-fit`` share (one definition, so that their names, defaults and help stay the same in both)."""
 
 from __future__ import annotations
 
 from typing import Any
 
 import typer
+
+from knitcap.head.fit_defaults import GENERATIONS, MAX_GENERATIONS
+
+#: The largest generation count either option accepts (no typo passes it).
+GENERATIONS_LIMIT = 1000
+
+
+def generations_option() -> Any:
+    return typer.Option(
+        GENERATIONS,
+        "--generations",
+        help="Active-CMA-ES generations, at least (paper: 30); then on until converged, up to "
+        "--max-generations.",
+    )
+
+
+def max_generations_option() -> Any:
+    return typer.Option(
+        MAX_GENERATIONS,
+        "--max-generations",
+        help="Go on after --generations until CMA-ES has converged, up to this many generations "
+        "(equal to --generations: a fixed budget, the paper's).",
+    )
+
+
+def check_budget(generations: int, max_generations: int) -> tuple[int, int]:
+    """The two generation counts, checked (a clear error for a bad one)."""
+    from knitcap.checks import check_int
+    from knitcap.errors import KnitcapError
+
+    generations = check_int("--generations", generations, 1, GENERATIONS_LIMIT)
+    max_generations = check_int("--max-generations", max_generations, 1, GENERATIONS_LIMIT)
+    if max_generations < generations:
+        raise KnitcapError(
+            f"--max-generations ({max_generations}) must be at least --generations ({generations})"
+        )
+    return generations, max_generations
 
 
 def outline_weight_option() -> Any:

@@ -10,9 +10,16 @@ from pathlib import Path
 import typer
 
 from knitcap.cli.app import study_app
-from knitcap.cli.head_options import no_triaxial_option, outline_weight_option, rim_incidence_option
+from knitcap.cli.head_options import (
+    check_budget,
+    generations_option,
+    max_generations_option,
+    no_triaxial_option,
+    outline_weight_option,
+    rim_incidence_option,
+)
 from knitcap.errors import KnitcapError
-from knitcap.head.fit_defaults import GENERATIONS, MAX_POINTS
+from knitcap.head.fit_defaults import MAX_POINTS
 
 
 def _warn(message: str) -> None:
@@ -41,9 +48,8 @@ def study_head_fit_cmd(
     workers: int = typer.Option(2, "--workers", help="Local worker processes (population)."),
     trials: int = typer.Option(10, "--trials", help="Placements per head (paper experiment: 10)."),
     seed: int = typer.Option(0, "--seed", help="Seed of the placements, the noise and CMA-ES."),
-    generations: int = typer.Option(
-        GENERATIONS, "--generations", help="Active-CMA-ES generations (paper: 30)."
-    ),
+    generations: int = generations_option(),
+    max_generations: int = max_generations_option(),
     scan: Path | None = typer.Option(
         None, "--scan", help="The real scan (default: ../shared/data/heads/...)."
     ),
@@ -90,7 +96,7 @@ def study_head_fit_cmd(
     from knitcap.studies.head_fit import default_scan_path
 
     seed = check_seed("--seed", seed)
-    generations = check_int("--generations", generations, 1, 1000)
+    generations, max_generations = check_budget(generations, max_generations)
     max_points = check_int("--max-points", max_points, 50, 1_000_000)
     # every number is checked whatever the mode, so that a typo never starts a long run
     mannequins = check_int("--mannequins", mannequins, 0, 1000)
@@ -130,6 +136,7 @@ def study_head_fit_cmd(
             trials=trials,
             seed=seed,
             generations=generations,
+            max_generations=max_generations,
             scan_path=scan_path,
             max_points=max_points,
             progress=True,
@@ -157,6 +164,7 @@ def study_head_fit_cmd(
         away=away,
         sensors=names,
         generations=generations,
+        max_generations=max_generations,
         frames=frames,
         workers=workers,
         scan_path=None if scan_path is None else str(scan_path),

@@ -117,7 +117,7 @@ class _Stages(ClothStages):
         )
         self.number(
             "rmsd_mm",
-            f"upper-head RMSD after {head.extra['fit']['generations']} generations",
+            f"upper-head RMSD after {head.extra['fit']['generations_run']} generations",
             round(head.extra["rmsd_upper_head"] * 1e3, 2),
             "mm",
             cmd_fit,

@@ -30,7 +30,7 @@ from knitcap.errors import KnitcapError
 from knitcap.geometry.ellipsoid import Ellipsoid
 from knitcap.head.cloud_io import PointCloud, cloud_from_points
 from knitcap.head.face import find_face
-from knitcap.head.fit_defaults import GENERATIONS, MAX_POINTS
+from knitcap.head.fit_defaults import GENERATIONS, MAX_GENERATIONS, MAX_POINTS, STEP_TOL
 from knitcap.head.footprint import (
     FLYING_JUMP,
     MAX_INCIDENCE_DEG,
@@ -88,6 +88,8 @@ def fit_head(
     viewpoint: ArrayLike | None = None,
     roi: tuple[float, float, float, float, float, float] | None = None,
     generations: int = GENERATIONS,
+    max_generations: int | None = MAX_GENERATIONS,
+    step_tol: float = STEP_TOL,
     popsize: int = 8,
     max_points: int = MAX_POINTS,
     seed: int = 1,
@@ -114,8 +116,10 @@ def fit_head(
     or an (n x 3 / H x W x 3) array in metres with +z up; ``viewpoint`` overrides the cloud's
     (fitting frame); without any viewpoint the symmetry search covers all directions. CMA-ES uses a
     random subsample of at most ``max_points`` upper-head points (seeded); the reported RMSD uses
-    all of them. ``roi`` is a box in the fitting frame. ``face_toward`` is a known face direction
-    (the cloud's frame). ``frame_id`` names the head's frame (default: the cloud's, else world).
+    all of them. CMA-ES runs ``generations`` generations, then on until converged (``step_tol``) or
+    ``max_generations`` (None: exactly ``generations``; :func:`knitcap.head.refine.refine_ellipsoid`).
+    ``roi`` is a box in the fitting frame. ``face_toward`` is a known face direction (the cloud's
+    frame). ``frame_id`` names the head's frame (default: the cloud's, else world).
     ``prior``: also optimise b = c under a prior on the head's proportions (:mod:`knitcap.head.prior`);
     ``silhouette``: also keep the ellipsoid's upper half out of the rays the camera saw past the
     head (:mod:`knitcap.head.silhouette`); ``no_return``: with the silhouette, also keep it out of
@@ -244,7 +248,8 @@ def fit_head(
         rim = replace(rim, sin_rim=rim_sine(rim_deg))
     use_triaxial = triaxial and rim is not None and len(rim) > 0 and outline_weight > 0
     ref = refine_ellipsoid(
-        init.ellipsoid, sym.nose_tip, sub, generations=generations, popsize=popsize, seed=seed,
+        init.ellipsoid, sym.nose_tip, sub, generations=generations, max_generations=max_generations,
+        step_tol=step_tol, popsize=popsize, seed=seed,
         on_generation=on_generation, prior=prior, free_space=free,
         free_weight=RAY_WEIGHT if no_return else 1.0, outline=rim, outline_weight=outline_weight,
         outline_cap=outline_cap, weights=sub_w, triaxial=use_triaxial,
@@ -283,6 +288,10 @@ def fit_head(
             "footprint_weights": sub_w is not None,
             "max_incidence_deg": float(max_incidence_deg) if sub_w is not None else None,
             "generations": int(generations),
+            "generations_run": int(ref.generations),
+            "max_generations": None if max_generations is None else int(max_generations),
+            "step_tol": float(step_tol),
+            "converged": ref.converged,
             "popsize": int(popsize),
             "seed": int(seed),
             "evaluations": int(ref.evaluations),

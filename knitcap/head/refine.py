@@ -33,7 +33,7 @@ from numpy.typing import ArrayLike, NDArray
 from knitcap.errors import KnitcapError
 from knitcap.geometry.distance import NEWTON_ITERATIONS, newton_signed_distance_parts
 from knitcap.geometry.ellipsoid import Ellipsoid
-from knitcap.head.fit_defaults import GENERATIONS
+from knitcap.head.fit_defaults import GENERATIONS, MAX_GENERATIONS, STEP_TOL
 from knitcap.head.outline import OUTLINE_CAP, Outline
 from knitcap.head.prior import ProportionPrior
 from knitcap.head.silhouette import FreeSpace
@@ -48,13 +48,16 @@ PARAM_SCALE = np.array([0.01, 0.05, 0.01, 0.01, 0.01, 0.01])
 @dataclass(frozen=True)
 class Refinement:
     """The refined ellipsoid, the best parameters (a, gamma', C_v, C_w), the RMSD (m) of the
-    objective points per generation (best so far; index 0 = the initial ellipsoid), and the count
-    of objective evaluations."""
+    objective points per generation (best so far; index 0 = the initial ellipsoid), the count
+    of objective evaluations, the generations run, and whether CMA-ES had converged when it stopped
+    (every standard deviation below the step tolerance; None: not asked, a fixed budget)."""
 
     ellipsoid: Ellipsoid
     params: FloatArray
     rmsd_history: FloatArray
     evaluations: int
+    generations: int = 0
+    converged: bool | None = None
 
 
 def candidate_ellipsoids(
@@ -116,6 +119,8 @@ def refine_ellipsoid(
     points: ArrayLike,
     *,
     generations: int = GENERATIONS,
+    max_generations: int | None = MAX_GENERATIONS,
+    step_tol: float = STEP_TOL,
     popsize: int = 8,
     sigma0: float = 1.0,
     seed: int = 1,
@@ -140,7 +145,12 @@ def refine_ellipsoid(
     +-``outline_cap`` (m; None: not clipped). ``triaxial`` (with b free): b and c apart, a sixth
     variable, so that the head's length and height are fitted each (:mod:`knitcap.head.upper_spheroid`
     takes the paper's spheroid from the result). The
-    variables are scaled by :data:`PARAM_SCALE`; ``sigma0`` is the initial step in those units."""
+    variables are scaled by :data:`PARAM_SCALE`; ``sigma0`` is the initial step in those units.
+
+    The budget: ``generations`` generations, then on until CMA-ES has converged, every one of its
+    standard deviations (pycma's ``result.stds``, in the scaled variables) below ``step_tol``, or
+    ``max_generations`` have run (:mod:`knitcap.head.fit_defaults` says why). ``max_generations``
+    None (or not above ``generations``) is the paper's fixed budget of ``generations``."""
     import cma
 
     p = np.asarray(points, float)
@@ -148,6 +158,11 @@ def refine_ellipsoid(
         raise KnitcapError(f"too few upper-head points to fit the ellipsoid ({len(p)})")
     if generations < 0 or popsize < 2:
         raise KnitcapError("generations must be >= 0 and the population >= 2")
+    if max_generations is not None and max_generations < 0:
+        raise KnitcapError(f"max_generations must be >= 0 or None, got {max_generations}")
+    if not (math.isfinite(step_tol) and step_tol > 0):
+        raise KnitcapError(f"the step tolerance must be finite and > 0, got {step_tol}")
+    longest = generations if max_generations is None else max(generations, max_generations)
     if not (math.isfinite(outline_weight) and outline_weight >= 0):
         raise KnitcapError(f"the outline's weight must be finite and >= 0, got {outline_weight}")
     if outline_cap is not None and not (math.isfinite(outline_cap) and outline_cap > 0):
@@ -192,13 +207,15 @@ def refine_ellipsoid(
     best_f = f0
     history = [math.sqrt(f0)]
     evaluations = 1
-    if generations > 0:
+    run = 0
+    converged = None
+    if longest > 0:
         opts = {
             "popsize": popsize,
             "CMA_active": True,
             "seed": int(seed) if seed > 0 else 1,
             "verbose": -9,
-            "maxiter": generations,
+            "maxiter": longest,
             "tolfun": 0.0,
             "tolfunhist": 0.0,
             "tolx": 0.0,
@@ -206,7 +223,9 @@ def refine_ellipsoid(
             "tolflatfitness": 10**9,
         }
         es = cma.CMAEvolutionStrategy(np.zeros(dim), sigma0, opts)
-        for gen in range(generations):
+        while run < longest:
+            if run >= generations and float(np.max(es.result.stds)) < step_tol:
+                break
             xs = np.asarray(es.ask())
             f = evaluate(xs)
             evaluations += len(xs)
@@ -217,9 +236,15 @@ def refine_ellipsoid(
                 best_f = float(f[k])
                 best_x = xs[k].copy()
             history.append(math.sqrt(best_f))
+            run += 1
             if on_generation is not None:
-                on_generation(gen + 1, math.sqrt(best_f))
+                on_generation(run, math.sqrt(best_f))
+        if longest > generations:
+            converged = bool(float(np.max(es.result.stds)) < step_tol)
     params = x0 + best_x * scale
     c, r, a = candidate_ellipsoids(initial, nose_tip, params[None])
     ell = Ellipsoid.from_rotation(c[0], r[0], a[0])
-    return Refinement(ellipsoid=ell, params=params, rmsd_history=np.asarray(history), evaluations=evaluations)
+    return Refinement(
+        ellipsoid=ell, params=params, rmsd_history=np.asarray(history), evaluations=evaluations,
+        generations=run, converged=converged,
+    )  # fmt: skip

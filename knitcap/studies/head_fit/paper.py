@@ -46,7 +46,7 @@ from numpy.typing import NDArray
 from knitcap.errors import KnitcapError
 from knitcap.fileio import write_bytes_atomic, write_json_atomic
 from knitcap.geometry.ellipsoid import Ellipsoid
-from knitcap.head.fit_defaults import GENERATIONS, MAX_POINTS
+from knitcap.head.fit_defaults import GENERATIONS, MAX_GENERATIONS, MAX_POINTS
 
 FloatArray = NDArray[np.float64]
 
@@ -193,10 +193,11 @@ class HeadFitTrial:
     fit_time_s: float
     fit_cpu_s: float
     history_mm: list[float] = field(default_factory=list)
+    generations_run: int = 0
 
 
 def run_trial(subject: HeadSubject, trial: int, yaw_deg: float, xy: tuple[float, float], *, seed: int,
-              generations: int = GENERATIONS,
+              generations: int = GENERATIONS, max_generations: int | None = MAX_GENERATIONS,
               max_points: int = MAX_POINTS) -> tuple[HeadFitTrial, Any, Any]:  # fmt: skip
     """Render one placement of ``subject`` and fit it; returns the trial, the head and the frame."""
     from knitcap.head.cloud_io import cloud_from_points
@@ -210,7 +211,8 @@ def run_trial(subject: HeadSubject, trial: int, yaw_deg: float, xy: tuple[float,
     # CPU time of the fit's own thread (it is single-threaded): the process's would also count the
     # renderer's worker threads, which spin on for a while after the cast (about 0.1 s a frame)
     t0, c0 = time.perf_counter(), time.thread_time()
-    head = fit_head(pc, generations=generations, max_points=max_points, seed=seed + 1)
+    head = fit_head(pc, generations=generations, max_generations=max_generations, max_points=max_points,
+                    seed=seed + 1)  # fmt: skip
     dt, dc = time.perf_counter() - t0, time.thread_time() - c0
     e = head.ellipsoid
     mesh_upper = subject.upper_vertices @ r.T + c
@@ -231,6 +233,7 @@ def run_trial(subject: HeadSubject, trial: int, yaw_deg: float, xy: tuple[float,
         plane_offset_mm=1000 * plane_offset, n_upper_points=int(head.extra["fit"]["n_upper_head_points"]),
         fit_time_s=dt,
         fit_cpu_s=dc, history_mm=[1000 * x for x in head.extra["rmsd_history"]],
+        generations_run=int(head.extra["fit"]["generations_run"]),
     )  # fmt: skip
     return res, head, f
 
@@ -320,6 +323,7 @@ def run_head_fit_study(
     trials: int = 10,
     seed: int = 0,
     generations: int = GENERATIONS,
+    max_generations: int | None = MAX_GENERATIONS,
     scan_path: str | os.PathLike[str] | None = None,
     max_points: int = MAX_POINTS,
     progress: bool = False,
@@ -356,7 +360,8 @@ def run_head_fit_study(
             mine = []
             for i, (yaw, xy) in enumerate(placements):
                 tr, head, frame = run_trial(subject, i, yaw, xy, seed=seed * 1000 + 100 * si + i,
-                                            generations=generations, max_points=max_points)  # fmt: skip
+                                            generations=generations, max_generations=max_generations,
+                                            max_points=max_points)  # fmt: skip
                 mine.append(tr)
                 if i == 0:
                     fig = out / f"fig4-{subject.name}.png"
@@ -372,7 +377,8 @@ def run_head_fit_study(
     finally:
         if bar is not None:
             bar.stop()
-    settings = {"trials": trials, "seed": seed, "generations": generations, "max_points": max_points,
+    settings = {"trials": trials, "seed": seed, "generations": generations,
+                "max_generations": max_generations, "max_points": max_points,
                 "yaw_range_deg": 20, "position_range_m": 0.1, "camera": "0.9 m, 45 deg down",
                 "scan": None if scan_path is None else str(scan_path)}  # fmt: skip
     study = HeadFitStudy(all_trials, summaries, files, settings)
@@ -386,7 +392,11 @@ def run_head_fit_study(
         w.writerow([d[k] for k in names])
     csv_path = out / "head-fit-trials.csv"
     write_bytes_atomic(buf.getvalue().encode(), csv_path)
-    hist = np.array([[t.history_mm for t in all_trials if t.head == s.name] for s in subjects])
+    # a run that converged before the longest stopped there: its best so far is that of its last
+    # generation from then on
+    longest = max(len(t.history_mm) for t in all_trials)
+    padded = {id(t): t.history_mm + [t.history_mm[-1]] * (longest - len(t.history_mm)) for t in all_trials}
+    hist = np.array([[padded[id(t)] for t in all_trials if t.head == s.name] for s in subjects])
     hist_path = out / "head-fit-rmsd-per-generation.csv"
     hb = io.StringIO()
     hw = csv.writer(hb)

@@ -131,6 +131,15 @@ def tilt_sd_per_head(rows: list[dict[str, Any]]) -> np.ndarray:
     return np.array([_sample_sd(v) for v in by.values() if len(v) >= 2], float)
 
 
+def _budget(settings: dict[str, Any]) -> str:
+    """The refinement's budget of a run's settings, in words (runs before ``max_generations``:
+    a fixed count)."""
+    g, most = settings["generations"], settings.get("max_generations")
+    if most is None or most <= g:
+        return f"{g} generations"
+    return f"{g} generations, then on until converged up to {most}"
+
+
 def _sample_sd(values: list[float]) -> float:
     """The sample standard deviation (ddof = 1); NaN for fewer than two values."""
     return float(np.std(values, ddof=1)) if len(values) >= 2 else math.nan
@@ -235,7 +244,7 @@ def markdown(
         f"Population `{st['population']}` (seed {st['seed']}): {n_heads} heads "
         f"({kinds['mannequin']} procedural, {kinds['scan']} scan deformations) x {st['placements']} face "
         f"placements (|yaw| <= 25 deg, +-10 cm) and {st['away']} turned away (90-180 deg) x sensors "
-        f"{', '.join(st['sensors'])}; {st['frames']} frame(s) per fit; {st['generations']} generations; "
+        f"{', '.join(st['sensors'])}; {st['frames']} frame(s) per fit; {_budget(st)}; "
         f"fit options {st['fit_options']}.",
         "",
         (

@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from knitcap.errors import KnitcapError
-from knitcap.head.fit_defaults import GENERATIONS
+from knitcap.head.fit_defaults import GENERATIONS, MAX_GENERATIONS
 from knitcap.studies.head_fit.population import SENSORS, mannequin_specs, placements, scan_specs
 from knitcap.studies.head_fit.subjects import MannequinSpec, ScanSpec, build_subject
 
@@ -35,6 +35,9 @@ class PopulationSettings:
     away: int = 2
     sensors: tuple[str, ...] = SENSORS
     generations: int = GENERATIONS
+    #: CMA-ES goes on after ``generations`` until converged, up to this many (None: exactly
+    #: ``generations``; :func:`knitcap.head.refine.refine_ellipsoid`).
+    max_generations: int | None = MAX_GENERATIONS
     frames: int = 1
     workers: int = 2
     scan_path: str | None = None
@@ -75,6 +78,7 @@ def _head_task(task: tuple[MannequinSpec | ScanSpec, int, PopulationSettings, st
                         sensor,
                         frames=s.frames,
                         generations=s.generations,
+                        max_generations=s.max_generations,
                         fit_options=s.fit_options,
                         cache=cache,
                     )

@@ -11,7 +11,7 @@ import numpy as np
 
 from knitcap.errors import KnitcapError
 from knitcap.head.camera import DepthFrame
-from knitcap.head.fit_defaults import GENERATIONS
+from knitcap.head.fit_defaults import GENERATIONS, MAX_GENERATIONS
 from knitcap.studies.head_fit.cache import StudyCache, frame_key
 from knitcap.studies.head_fit.population import Placement
 from knitcap.studies.head_fit.subjects import Subject, heading_error_deg, punch_holes, tilt_error_deg
@@ -111,6 +111,7 @@ def run_population_trial(
     *,
     frames: int = 1,
     generations: int = GENERATIONS,
+    max_generations: int | None = MAX_GENERATIONS,
     fit_options: dict[str, Any] | None = None,
     cache: StudyCache | None = None,
 ) -> dict[str, Any]:
@@ -144,7 +145,10 @@ def run_population_trial(
         rec["nose_readings"] = nose_readings(fused, nose_true)
         c0 += time.thread_time() - count_start  # the study's count is not the fit's time
         pc = cloud_from_points(fused, viewpoint=f.viewpoint, source=subject.name)
-        head = fit_head(pc, generations=generations, seed=placement.seed % 2**31 + 1, **(fit_options or {}))
+        head = fit_head(
+            pc, generations=generations, max_generations=max_generations, seed=placement.seed % 2**31 + 1,
+            **(fit_options or {}),
+        )  # fmt: skip
     except KnitcapError as exc:
         rec.update(refused=True, reason=str(exc), cpu_s=time.thread_time() - c0)
         return rec
@@ -187,6 +191,9 @@ def run_population_trial(
         # the tilt against the head's own up: alpha of a head standing upright is 0 (the study's
         # placements turn a head about the vertical only)
         tilt_error_deg=tilt_error_deg(e.w, f.mesh2world),
+        # the refinement's budget used: CMA-ES's generations, and whether it had converged
+        generations_run=int(head.extra["fit"]["generations_run"]),
+        converged=head.extra["fit"]["converged"],
     )
     return rec
 
