@@ -1,7 +1,8 @@
 """The head fit's tuning population with chosen ``fit_head`` options, and the paired comparison of
 two population runs: how the settings of docs/results/head-fit-population.md were chosen.
 
-    .venv/bin/python scripts/head_fit_tuning.py run OUT.json [--fit JSON] [--workers 2] [--camera-spread]
+    .venv/bin/python scripts/head_fit_tuning.py run OUT.json [--fit JSON] [--workers 2] [--camera-spread] \
+        [--generations G] [--max-generations M | --fixed]
     .venv/bin/python scripts/head_fit_tuning.py summary RUN.json [RUN.json ...]
     .venv/bin/python scripts/head_fit_tuning.py paired BEFORE AFTER
 
@@ -9,7 +10,9 @@ two population runs: how the settings of docs/results/head-fit-population.md wer
 turned away each, 3 sensors; never the reported population) fitted with ``--fit`` (``fit_head``
 keyword arguments, e.g. '{"footprint": false}' or '{"max_incidence_deg": 80}'), saved as JSON;
 ``--camera-spread``: each placement seen from its own camera (``knitcap study head-fit
---camera-spread``).
+--camera-spread``); ``--generations`` / ``--max-generations``: the refinement's budget (the
+defaults of ``fit_head``; ``--fixed``: exactly ``--generations``, the budget before CMA-ES went on
+until converged).
 ``summary``: per sensor, the median, p90 and worst ratio, the medians of b - best b and a - best
 a (mm), faces with the nose more than 10 mm off, faces refused, turned-away heads accepted, and
 the median and largest size of the tilt's error (runs that recorded it).
@@ -32,13 +35,25 @@ import numpy as np
 SENSORS = ("kinect1", "kinect2", "d435")
 
 
-def run(out: Path, fit: dict[str, Any], workers: int, camera_spread: bool = False) -> None:
+def run(
+    out: Path,
+    fit: dict[str, Any],
+    workers: int,
+    camera_spread: bool = False,
+    generations: int | None = None,
+    max_generations: int | str | None = "default",
+) -> None:
+    from knitcap.head.fit_defaults import GENERATIONS, MAX_GENERATIONS
     from knitcap.studies.head_fit import default_scan_path
     from knitcap.studies.head_fit.study import PopulationSettings, run_population
+
+    g = GENERATIONS if generations is None else generations
+    most = max(MAX_GENERATIONS, g) if max_generations == "default" else max_generations
 
     settings = PopulationSettings(
         population="tuning", mannequins=20, scans=10, placements=4, away=1, workers=workers,
         scan_path=str(default_scan_path()), fit_options=fit, camera_spread=camera_spread,
+        generations=g, max_generations=most,
     )  # fmt: skip
     result = run_population(settings, progress=True)
     out.write_text(json.dumps(result, default=str))
@@ -104,6 +119,10 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--fit", default="{}", help="fit_head keyword arguments (JSON)")
     r.add_argument("--workers", type=int, default=2)
     r.add_argument("--camera-spread", action="store_true", help="each placement its own camera")
+    r.add_argument("--generations", type=int, default=None, help="CMA-ES generations, at least")
+    budget = r.add_mutually_exclusive_group()
+    budget.add_argument("--max-generations", type=int, default=None, help="then on until converged, up to")
+    budget.add_argument("--fixed", action="store_true", help="exactly --generations")
     s = sub.add_parser("summary")
     s.add_argument("runs", type=Path, nargs="+")
     p = sub.add_parser("paired")
@@ -117,7 +136,12 @@ def main(argv: list[str] | None = None) -> int:
             ap.error(f"--fit is not JSON: {exc}")
         if not isinstance(fit, dict):
             ap.error("--fit must be a JSON object of fit_head keyword arguments")
-        run(args.out, fit, args.workers, args.camera_spread)
+        if args.generations is not None and args.generations < 1:
+            ap.error("--generations must be at least 1")
+        if args.max_generations is not None and args.max_generations < (args.generations or 1):
+            ap.error("--max-generations must be at least --generations")
+        most = None if args.fixed else ("default" if args.max_generations is None else args.max_generations)
+        run(args.out, fit, args.workers, args.camera_spread, args.generations, most)
     elif args.cmd == "summary":
         summary(args.runs)
     else:

@@ -26,7 +26,17 @@ BASES: dict[str, tuple[tuple[str, ...], tuple[str, ...], str | None]] = {
     "trajectory": (("--head", "head.json", "--controls", CONTROLS, "--out", "t.json"), ("head.json",), None),
     "render-depth": (("--mannequin", "--out", "c.ply"), (), None),
     "fit-head": (
-        ("cloud.ply", "--out", "h.json", "--generations", "3", "--max-points", "300"),
+        (
+            "cloud.ply",
+            "--out",
+            "h.json",
+            "--generations",
+            "3",
+            "--max-generations",
+            "3",
+            "--max-points",
+            "300",
+        ),
         ("cloud.ply",),
         None,
     ),
@@ -40,7 +50,11 @@ BASES: dict[str, tuple[tuple[str, ...], tuple[str, ...], str | None]] = {
     "sessions show": (("1", "--db", "store.sqlite"), ("store.sqlite",), None),
     "sessions export": (("1", "--db", "store.sqlite", "--out", "r.csv"), ("store.sqlite",), None),
     "plot session": (("1", "--db", "store.sqlite", "--out", "p.png"), ("store.sqlite",), None),
-    "study head-fit": (("--no-scan", "--trials", "2", "--generations", "2", "--out", "hf"), (), None),
+    "study head-fit": (
+        ("--no-scan", "--trials", "2", "--generations", "2", "--max-generations", "2", "--out", "hf"),
+        (),
+        None,
+    ),
     "study hyperparams": (
         ("--panel", "a", "--sessions", "2", "--max-rollouts", "20", "--out", "hp"),
         (),

@@ -78,6 +78,19 @@ def test_a_fixed_budget_is_the_paper_s(rendered, tmp_path):
     assert fit["converged"] is None and fit["evaluations"] == 1 + 8 * 30
 
 
+def test_the_budget_s_two_counts():
+    """Without --max-generations the cap is 200, or --generations when that is more (a long fixed
+    run asked for is not refused); a cap below --generations is."""
+    from knitcap.cli.head_options import check_budget
+    from knitcap.errors import KnitcapError
+
+    assert check_budget(GENERATIONS, None) == (GENERATIONS, MAX_GENERATIONS)
+    assert check_budget(300, None) == (300, 300)
+    assert check_budget(30, 30) == (30, 30) and check_budget(30, 90) == (30, 90)
+    with pytest.raises(KnitcapError, match=r"--max-generations \(20\) must be at least --generations \(30\)"):
+        check_budget(30, 20)
+
+
 def test_no_mirror_keeps_the_plane_the_measure_chose(rendered, tmp_path, capsys):
     """By default the head file records the plane's turn about the skull's centre (and fit-head
     prints it); with --no-mirror it records none, and the plane is the face finder's own."""

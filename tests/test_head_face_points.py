@@ -50,12 +50,15 @@ def test_without_an_image_or_a_camera_every_head_point_is_searched(tof_frame):
 
 def test_fit_head_reports_the_veils_and_refuses_an_impossible_angle(tof_frame):
     pc, _ = tof_frame
-    head = fit_head(pc, generations=2, seed=1)
+    head = fit_head(pc, generations=2, max_generations=None, seed=1)
     assert head.extra["fit"]["n_veil_points"] > 0
-    assert fit_head(pc, generations=2, seed=1, veil_deg=None).extra["fit"]["n_veil_points"] == 0
+    assert (
+        fit_head(pc, generations=2, max_generations=None, seed=1, veil_deg=None).extra["fit"]["n_veil_points"]
+        == 0
+    )
     for bad in (0.0, 90.0, float("nan"), -3.0):
         with pytest.raises(KnitcapError, match="veil angle"):
-            fit_head(pc, generations=1, veil_deg=bad)
+            fit_head(pc, generations=1, max_generations=None, veil_deg=bad)
 
 
 def test_a_scanned_face_on_a_time_of_flight_camera_is_found_without_its_veils(head_scan_path):

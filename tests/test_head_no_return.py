@@ -89,8 +89,8 @@ def test_fit_head_with_the_no_return_rays_uses_them_and_the_default_does_not():
 
     scene = render_scene(mannequin_mesh(table=True), yaw_deg=10.0, seed=3)
     pc = cloud_from_points(scene.frame.points, viewpoint=scene.frame.viewpoint)
-    with_rays = fit_head(pc, generations=3, **back_options("no-return"))
-    default = fit_head(pc, generations=3, **back_options("silhouette"))
+    with_rays = fit_head(pc, generations=3, max_generations=None, **back_options("no-return"))
+    default = fit_head(pc, generations=3, max_generations=None, **back_options("silhouette"))
     assert with_rays.extra["fit"]["no_return_rays"] > 100
     assert default.extra["fit"]["no_return_rays"] == 0
     for head in (with_rays, default):

@@ -194,7 +194,12 @@ def test_the_fit_uses_the_outline_of_organised_and_unorganised_clouds():
     flat = f.points.reshape(-1, 3)
     flat = flat[np.all(np.isfinite(flat), axis=1)]
     loose = fit_head(cloud_from_points(flat, viewpoint=f.viewpoint))
-    off = fit_head(cloud_from_points(f.points, viewpoint=f.viewpoint), generations=12, outline=False)
+    off = fit_head(
+        cloud_from_points(f.points, viewpoint=f.viewpoint),
+        generations=12,
+        max_generations=None,
+        outline=False,
+    )
     assert organised.extra["fit"]["outline_rays"] > 100
     assert loose.extra["fit"]["outline_rays"] > 100
     assert off.extra["fit"]["outline_rays"] == 0
@@ -215,13 +220,27 @@ def test_without_a_viewpoint_no_rays_from_the_camera_are_used(tmp_path, capsys):
     f = render_scene(mannequin_mesh(table=True), head_position=(0.0, 0.0, 0.0), yaw_deg=5.0, seed=2).frame
     flat = f.points.reshape(-1, 3)
     flat = flat[np.all(np.isfinite(flat), axis=1)]
-    head = fit_head(cloud_from_points(flat), generations=4)
+    head = fit_head(cloud_from_points(flat), generations=4, max_generations=None)
     assert head.extra["fit"]["outline_rays"] == 0
     assert head.extra["fit"]["silhouette_rays"] == 0
     path = tmp_path / "noview.npy"
     np.save(path, flat)
     capsys.readouterr()
-    assert main(["fit-head", str(path), "--out", str(tmp_path / "h.json"), "--generations", "4"]) == 0
+    assert (
+        main(
+            [
+                "fit-head",
+                str(path),
+                "--out",
+                str(tmp_path / "h.json"),
+                "--generations",
+                "4",
+                "--max-generations",
+                "4",
+            ]
+        )
+        == 0
+    )
     err = capsys.readouterr().err
     assert "no viewpoint" in err and "--viewpoint" in err
     assert (
@@ -232,6 +251,8 @@ def test_without_a_viewpoint_no_rays_from_the_camera_are_used(tmp_path, capsys):
                 "--out",
                 str(tmp_path / "p.json"),
                 "--generations",
+                "4",
+                "--max-generations",
                 "4",
                 "--back",
                 "paper",
@@ -285,7 +306,7 @@ def test_the_cap_keeps_notch_floors_from_shrinking_the_fit():
     nose = np.array([0.0, 0.1, 0.0])
     b = {}
     for cap in (None, OUTLINE_CAP):
-        ref = refine_ellipsoid(init, nose, pts, generations=80, seed=3, outline=outline,
+        ref = refine_ellipsoid(init, nose, pts, generations=80, max_generations=None, seed=3, outline=outline,
                                outline_weight=0.125, outline_cap=cap)  # fmt: skip
         b[cap] = ref.ellipsoid.b
     assert abs(b[OUTLINE_CAP] - 0.1) < 0.004, b

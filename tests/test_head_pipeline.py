@@ -97,8 +97,8 @@ def test_no_head_in_the_region_of_interest(mannequin):
 
 def test_the_fit_is_reproducible_from_its_seed(mannequin):
     scene = render_scene(mannequin, seed=5)
-    a = _fit(scene, seed=9, generations=5)
-    b = _fit(scene, seed=9, generations=5)
+    a = _fit(scene, seed=9, generations=5, max_generations=None)
+    b = _fit(scene, seed=9, generations=5, max_generations=None)
     assert np.array_equal(a.ellipsoid.center, b.ellipsoid.center)
     assert a.extra["rmsd_history"] == b.extra["rmsd_history"]
 
@@ -117,8 +117,8 @@ def test_the_objective_drops_the_tof_cameras_flying_pixels_and_weighs_the_rest(m
     weighs its points by their footprints (knitcap.head.footprint); ``footprint=False`` is the
     paper's plain mean over every upper-head point."""
     scene = render_scene(mannequin, head_position=(0.03, 0.02, 0.0), yaw_deg=8.0, seed=6, sensor="kinect2")
-    weighed = _fit(scene, seed=3, generations=5)
-    plain = _fit(scene, seed=3, generations=5, footprint=False)
+    weighed = _fit(scene, seed=3, generations=5, max_generations=None)
+    plain = _fit(scene, seed=3, generations=5, max_generations=None, footprint=False)
     fw, fp = weighed.extra["fit"], plain.extra["fit"]
     assert fw["footprint_weights"] and fw["max_incidence_deg"] == 75.0
     assert fw["n_flying_pixels"] > 0
@@ -138,4 +138,4 @@ def test_the_objective_drops_the_tof_cameras_flying_pixels_and_weighs_the_rest(m
 def test_impossible_footprint_parameters_are_refused(mannequin, kw):
     scene = render_scene(mannequin, seed=5)
     with pytest.raises(KnitcapError, match=r"incidence|flying"):
-        _fit(scene, generations=1, **kw)
+        _fit(scene, generations=1, max_generations=None, **kw)

@@ -64,6 +64,7 @@ def small_study(tmp_path_factory):
         away=1,
         sensors=("kinect1", "d435"),
         generations=8,
+        max_generations=None,
         workers=1,
     )
     result = run_population(settings)
@@ -146,6 +147,19 @@ def test_a_scan_with_a_smoothed_face_and_hair_is_fitted(head_scan_path):
     assert away["refused"] and "turned away" in away["reason"]
 
 
+@pytest.mark.parametrize("key", ["generations", "max_generations"])
+def test_the_budget_is_the_settings_own_not_a_fit_option(key):
+    """A budget in the fit options would be given twice to the fit: refused with a clear error
+    before anything is rendered."""
+    from knitcap.errors import KnitcapError
+    from knitcap.studies.head_fit.population import Placement
+    from knitcap.studies.head_fit.trials import run_population_trial
+
+    subj = mannequin_subject(MannequinSpec("m", 0.075, 0.1, 0.1, 0.02, 0.03, 0.02, 0.0, 0.0, 0), seed=0)
+    with pytest.raises(KnitcapError, match=f"budget .{key}."):
+        run_population_trial(subj, Placement(0, 0.0, 0.0, 0.0, 1, False), "kinect1", fit_options={key: 5})
+
+
 def test_a_cold_and_a_warm_cache_give_the_same_numbers_and_a_torn_entry_is_recomputed(tmp_path):
     import dataclasses
 
@@ -157,6 +171,7 @@ def test_a_cold_and_a_warm_cache_give_the_same_numbers_and_a_torn_entry_is_recom
         away=0,
         sensors=("kinect2",),
         generations=3,
+        max_generations=None,
         workers=1,
         cache_dir=str(tmp_path / "cache"),
     )

@@ -131,7 +131,7 @@ def test_the_cli_runs_a_small_population_with_the_camera_spread(tmp_path):
     args = [
         sys.executable, "-m", "knitcap", "study", "head-fit", "--population", "--camera-spread",
         "--mannequins", "1", "--no-scan", "--placements", "2", "--away", "0", "--sensors", "kinect1",
-        "--generations", "5", "--workers", "1", "--no-cache", "--out", str(out),
+        "--generations", "5", "--max-generations", "5", "--workers", "1", "--no-cache", "--out", str(out),
     ]  # fmt: skip
     proc = subprocess.run(
         args,

@@ -363,8 +363,9 @@ def test_the_refinement_goes_on_until_converged_and_no_longer(seed, cma_seed, to
     # a larger cap changes nothing once converged: the run stopped at the first generation it had
     more = refine_ellipsoid(init, nose, pts, generations=10, max_generations=800, step_tol=tol, seed=cma_seed)
     assert more.generations == res.generations and np.array_equal(more.params, res.params)
-    if res.generations > 10:
-        # one generation short of it, the run is cut by the cap and had not converged
+    if res.generations > 11:
+        # one generation short of it (a cap above generations, not the fixed budget), the run is
+        # cut by the cap and had not converged
         cut = refine_ellipsoid(
             init, nose, pts, generations=10, max_generations=res.generations - 1, step_tol=tol, seed=cma_seed
         )

@@ -53,6 +53,7 @@ def test_fig7_carries_a_converged_run_s_best_to_the_longest(tmp_path):
         assert float(per_gen[g]["mannequin_mean_mm"]) == pytest.approx(np.mean(want), abs=1e-4)
     rows = list(csv.DictReader((tmp_path / "head-fit-trials.csv").open()))
     assert [int(r["generations_run"]) for r in rows] == runs
+    assert all(r["converged"] == "True" for r in rows)
 
 
 def test_study_needs_two_trials(tmp_path):

@@ -221,7 +221,7 @@ def fit_head_cmd(
         help="Refuse a face whose nose may be in a hole of the data (default: fit it and warn).",
     ),
     generations: int = generations_option(),
-    max_generations: int = max_generations_option(),
+    max_generations: int | None = max_generations_option(),
     popsize: int = typer.Option(8, "--popsize", help="Active-CMA-ES population (lambda)."),
     max_points: int = typer.Option(
         MAX_POINTS_DEFAULT, "--max-points", help="Upper-head points CMA-ES evaluates."

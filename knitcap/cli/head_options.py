@@ -24,19 +24,23 @@ def generations_option() -> Any:
 
 def max_generations_option() -> Any:
     return typer.Option(
-        MAX_GENERATIONS,
+        None,
         "--max-generations",
         help="Go on after --generations until CMA-ES has converged, up to this many generations "
-        "(equal to --generations: a fixed budget, the paper's).",
+        f"(default: {MAX_GENERATIONS}, or --generations if more; equal to --generations: a fixed "
+        "budget, the paper's).",
     )
 
 
-def check_budget(generations: int, max_generations: int) -> tuple[int, int]:
-    """The two generation counts, checked (a clear error for a bad one)."""
+def check_budget(generations: int, max_generations: int | None) -> tuple[int, int]:
+    """The two generation counts, checked (a clear error for a bad one); without
+    ``--max-generations``, the larger of :data:`MAX_GENERATIONS` and ``--generations``."""
     from knitcap.checks import check_int
     from knitcap.errors import KnitcapError
 
     generations = check_int("--generations", generations, 1, GENERATIONS_LIMIT)
+    if max_generations is None:
+        return generations, max(MAX_GENERATIONS, generations)
     max_generations = check_int("--max-generations", max_generations, 1, GENERATIONS_LIMIT)
     if max_generations < generations:
         raise KnitcapError(

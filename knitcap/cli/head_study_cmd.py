@@ -49,7 +49,7 @@ def study_head_fit_cmd(
     trials: int = typer.Option(10, "--trials", help="Placements per head (paper experiment: 10)."),
     seed: int = typer.Option(0, "--seed", help="Seed of the placements, the noise and CMA-ES."),
     generations: int = generations_option(),
-    max_generations: int = max_generations_option(),
+    max_generations: int | None = max_generations_option(),
     scan: Path | None = typer.Option(
         None, "--scan", help="The real scan (default: ../shared/data/heads/...)."
     ),

@@ -17,12 +17,13 @@ __all__ = [
 
 #: Default generations (of lambda = 8). The paper's 30 sufficed for its four variables; with b = c
 #: free and the outline's term the landscape is a long valley (b against C_v and C_w) that 30
-#: generations do not finish. Found on the reported population's eight worst fits (ratio 2.3-3.6):
-#: their best objective's root still fell by 0.15-2.0 mm between generations 30 and 60 and by at
-#: most 0.003 mm between 60 and 200. Chosen on the tuning population (20 procedural + 10 scan heads
-#: x 4 placements x 3 sensors, docs/head-model.md): 60 generations cut its worst ratio 1.99 / 2.37 /
-#: 2.37 -> 1.67 / 1.98 / 2.13 (kinect1 / kinect2 / d435) and its p90 1.44 / 1.43 / 1.60 -> 1.35 /
-#: 1.37 / 1.50; 90 changed no median or p90 by more than 0.005.
+#: generations do not finish. Found, on the version of the time (docs/head-model.md, (e)), on the
+#: reported population's eight worst fits (ratio 2.3-3.6): their best objective's root still fell by
+#: 0.15-2.0 mm between generations 30 and 60 and by at most 0.003 mm between 60 and 200 (those eight;
+#: a run stalled at generation 60 gains more, see MAX_GENERATIONS). Chosen on the tuning population
+#: (20 procedural + 10 scan heads x 4 placements x 3 sensors, docs/head-model.md): 60 generations cut
+#: its worst ratio 1.99 / 2.37 / 2.37 -> 1.67 / 1.98 / 2.13 (kinect1 / kinect2 / d435) and its p90
+#: 1.44 / 1.43 / 1.60 -> 1.35 / 1.37 / 1.50; 90 changed no median or p90 by more than 0.005.
 GENERATIONS = 60
 #: After :data:`GENERATIONS`, CMA-ES goes on until every one of its standard deviations is below
 #: STEP_TOL of its variable's scale (:data:`knitcap.head.refine.PARAM_SCALE`: 0.2 mm for the lengths,
@@ -39,6 +40,7 @@ GENERATIONS = 60
 #: much at 1.0-1.4 times the wall time; racing two or three CMA-ES runs to generation 15-20 and going on with
 #: the better gained nothing (paired medians within +-0.003, intervals across 0).
 MAX_GENERATIONS = 200
+#: The step tolerance of that convergence, as a fraction of each variable's scale (see above).
 STEP_TOL = 0.02
 #: Default number of upper-head points CMA-ES evaluates (a seeded subsample): 1,000 fit as well as
 #: 2,000 on the tuning population (median ratios within 0.01) at half the cost of a generation.

@@ -123,7 +123,8 @@ def plot_rmsd_history(
 ) -> None:  # fmt: skip
     """Fig. 7: the RMSD (mm) of the upper-head points per generation, averaged over trials with a
     +-1 SD band, one curve per group. ``histories`` is (groups, trials, generations + 1) in metres,
-    or (trials, generations + 1)."""
+    or (trials, generations + 1), a run that stopped before the longest carried on at its last value
+    (its best so far)."""
     import matplotlib
 
     matplotlib.use("Agg")

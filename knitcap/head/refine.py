@@ -148,7 +148,7 @@ def refine_ellipsoid(
     variables are scaled by :data:`PARAM_SCALE`; ``sigma0`` is the initial step in those units.
 
     The budget: ``generations`` generations, then on until CMA-ES has converged, every one of its
-    standard deviations (pycma's ``result.stds``, in the scaled variables) below ``step_tol``, or
+    standard deviations (pycma's ``stds``, in the scaled variables) below ``step_tol``, or
     ``max_generations`` have run (:mod:`knitcap.head.fit_defaults` says why). ``max_generations``
     None (or not above ``generations``) is the paper's fixed budget of ``generations``."""
     import cma
@@ -221,10 +221,11 @@ def refine_ellipsoid(
             "tolx": 0.0,
             "tolstagnation": 10**9,
             "tolflatfitness": 10**9,
+            "signals_filename": "",  # never read options from a file in the working directory
         }
         es = cma.CMAEvolutionStrategy(np.zeros(dim), sigma0, opts)
         while run < longest:
-            if run >= generations and float(np.max(es.result.stds)) < step_tol:
+            if run >= generations and float(np.max(es.stds)) < step_tol:
                 break
             xs = np.asarray(es.ask())
             f = evaluate(xs)
@@ -240,7 +241,7 @@ def refine_ellipsoid(
             if on_generation is not None:
                 on_generation(run, math.sqrt(best_f))
         if longest > generations:
-            converged = bool(float(np.max(es.result.stds)) < step_tol)
+            converged = bool(float(np.max(es.stds)) < step_tol)
     params = x0 + best_x * scale
     c, r, a = candidate_ellipsoids(initial, nose_tip, params[None])
     ell = Ellipsoid.from_rotation(c[0], r[0], a[0])

@@ -194,6 +194,7 @@ class HeadFitTrial:
     fit_cpu_s: float
     history_mm: list[float] = field(default_factory=list)
     generations_run: int = 0
+    converged: bool | None = None
 
 
 def run_trial(subject: HeadSubject, trial: int, yaw_deg: float, xy: tuple[float, float], *, seed: int,
@@ -234,6 +235,7 @@ def run_trial(subject: HeadSubject, trial: int, yaw_deg: float, xy: tuple[float,
         fit_time_s=dt,
         fit_cpu_s=dc, history_mm=[1000 * x for x in head.extra["rmsd_history"]],
         generations_run=int(head.extra["fit"]["generations_run"]),
+        converged=head.extra["fit"]["converged"],
     )  # fmt: skip
     return res, head, f
 

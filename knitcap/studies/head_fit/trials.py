@@ -115,11 +115,17 @@ def run_population_trial(
     fit_options: dict[str, Any] | None = None,
     cache: StudyCache | None = None,
 ) -> dict[str, Any]:
-    """Render, fit and judge one placement; returns the trial's record (lengths mm, angles deg)."""
+    """Render, fit and judge one placement; returns the trial's record (lengths mm, angles deg).
+    The budget is ``generations`` and ``max_generations``, never in ``fit_options``."""
     from knitcap.head.cloud_io import cloud_from_points
     from knitcap.head.fusion import fuse_frames
     from knitcap.head.pipeline import fit_head
 
+    budget = sorted({"generations", "max_generations"} & set(fit_options or {}))
+    if budget:
+        raise KnitcapError(
+            f"give the budget ({', '.join(budget)}) as the settings' own, not in the fit options"
+        )
     f, pts = render(subject, placement, sensor, frames, cache)
     upper, nose_true, v_true = _truth_in_world(subject, f.mesh2world)
     rec: dict[str, Any] = {
