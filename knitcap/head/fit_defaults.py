@@ -30,15 +30,16 @@ GENERATIONS = 60
 #: 1 mrad for gamma'), or MAX_GENERATIONS have run. Why: a run that had not converged by generation
 #: 60 made the worst fits, and they were chaotic, a bit's difference elsewhere moving a frame's ratio
 #: by 0.1-0.4. On the report population's worst fit (rm04, D435, seed 0, placement 9; ratio 3.38)
-#: CMA-ES's best stood from generation 5 while its mean wandered; it converged at generation 143, ratio
-#: 1.12. On the tuning population (`scripts/head_fit_tuning.py`, 356 fits at the paper's camera and
-#: 351 with the camera spread), against 60 generations: the ratio's paired mean change -0.007 /
+#: CMA-ES's best stood from generation 5 while its mean wandered; it converged at generation 143,
+#: ratio 1.12. On the tuning population (`scripts/head_fit_tuning.py`, 356 fits at the paper's camera
+#: and 351 with the camera spread), against 60 generations: the ratio's paired mean change -0.006 /
 #: -0.005 / -0.009 and -0.007 / -0.005 / -0.003 (kinect1 / kinect2 / d435; median 0: a quarter to
 #: a third of the runs had converged by 60 and are unchanged), fits moved by more than 0.1: 9 down
 #: and 2 up, 10 and 5; every fit within 0.09 and 0.14 of a fixed 200 generations. The generations
 #: run: median 71-72, 90th percentile 99-101, largest 137-154, none at the cap. A fixed 120 gained as
-#: much at 1.0-1.4 times the wall time; racing two or three CMA-ES runs to generation 15-20 and going on with
-#: the better gained nothing (paired medians within +-0.003, intervals across 0).
+#: much at 1.0-1.4 times the wall time; racing two or three CMA-ES runs to generation 15-20 and
+#: going on with the better was mixed (as many fits moved up as down at the paper's camera).
+#: docs/results/head-fit-population.md, "This version: CMA-ES until converged", has the tables.
 MAX_GENERATIONS = 200
 #: The step tolerance of that convergence, as a fraction of each variable's scale (see above).
 STEP_TOL = 0.02
