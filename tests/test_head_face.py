@@ -582,7 +582,7 @@ def test_the_model_scores_cues_clipped_to_the_range_it_was_fitted_on():
         cues = {c: float(rng.normal(0.5 if right else 0.0, 1.0)) for c in CUES}
         rows.append({"subject": f"h{k // 8}", "sensor": "kinect1", "placement": k % 8, "away": False,
                      "yaw_deg": 0.0, "right": right, "paper_ncc": 0.0, **cues})  # fmt: skip
-    m = fit_face_model(rows)
+    m = fit_face_model(rows, saturation_quantile=None)
     x = np.array([[r[c] for c in CUES] for r in rows])
     np.testing.assert_allclose(m.clip_low, np.quantile(x, CLIP_QUANTILE, axis=0))
     np.testing.assert_allclose(m.clip_high, np.quantile(x, 1 - CLIP_QUANTILE, axis=0))
@@ -622,3 +622,41 @@ def test_the_range_image_smoothing_is_the_nan_aware_window_mean(seed, size, empt
     np.testing.assert_array_equal(np.isnan(got), np.isnan(want))
     np.testing.assert_allclose(got[np.isfinite(got)], want[np.isfinite(want)], rtol=0, atol=1e-12)
     assert SMOOTH_CELLS == 5 and np.array_equal(_smoothed(img), _smoothed(img, 5), equal_nan=True)
+
+
+def test_a_monotone_cue_saturates_on_its_favourable_side():
+    """With ``saturation_quantile`` q, each cue of MONOTONE_CUES is clipped on its favourable side
+    at the right candidates' q quantile (the 1 - q quantile of a cue favourable low; np.quantile
+    again here), the other cues and sides as CLIP_QUANTILE's; beyond the saturation the score no
+    longer changes, whatever the quadratic terms would make of it, and the bounds survive the JSON
+    round trip."""
+    from knitcap.head.face import FaceModel
+    from knitcap.studies.head_fit.calibrate import CLIP_QUANTILE, MONOTONE_CUES, fit_face_model
+
+    rng = np.random.default_rng(7)
+    rows = []
+    for k in range(400):
+        right = bool(k % 3 == 0)
+        cues = {c: float(rng.normal(0.8 * MONOTONE_CUES.get(c, 0) if right else 0.0, 1.0)) for c in CUES}
+        rows.append({"subject": f"h{k // 8}", "sensor": "kinect1", "placement": k % 8, "away": False,
+                     "yaw_deg": 0.0, "right": right, "paper_ncc": 0.0, **cues})  # fmt: skip
+    q = 0.75
+    m = fit_face_model(rows, saturation_quantile=q)
+    x = np.array([[r[c] for c in CUES] for r in rows])
+    right = np.array([r["right"] for r in rows])
+    lo, hi = np.quantile(x, CLIP_QUANTILE, axis=0), np.quantile(x, 1 - CLIP_QUANTILE, axis=0)
+    for k, c in enumerate(CUES):
+        sign = MONOTONE_CUES.get(c, 0)
+        want_lo = np.quantile(x[right, k], 1 - q) if sign < 0 else lo[k]
+        want_hi = np.quantile(x[right, k], q) if sign > 0 else hi[k]
+        assert m.clip_low[k] == pytest.approx(want_lo) and m.clip_high[k] == pytest.approx(want_hi), c
+        if sign:
+            base = np.tile(np.median(x, axis=0), (4, 1))
+            edge = m.clip_high[k] if sign > 0 else m.clip_low[k]
+            base[:, k] = edge + sign * np.array([0.0, 0.1, 1.0, 1e3])
+            np.testing.assert_allclose(m.logit(base), m.logit(base[:1]).repeat(4))
+    back = FaceModel.from_dict(m.to_dict())
+    np.testing.assert_array_equal(back.clip_high, m.clip_high)
+    assert m.meta["saturation_quantile"] == q
+    with pytest.raises(ValueError, match="saturation quantile"):
+        fit_face_model(rows, saturation_quantile=1.0)

@@ -91,11 +91,42 @@ def choose_threshold(face_conf: FloatArray, away_conf: FloatArray) -> float:
 CLIP_QUANTILE = 0.025
 #: The L2 penalty of the face model's logistic fit (on its 65 standardised features).
 FACE_L2 = 3.0
+#: The cues whose evidence for a face only grows one way (+1: the higher the more face-like, -1: the
+#: lower), and the quantile of the right candidates' values at which each is saturated on that side
+#: (:func:`saturation_bounds`): a quadratic score, fitted where most faces are, bends down again
+#: beyond them and had refused a face for the strength of its evidence (a nose ridge 3.0 SD and a
+#: relief 2.4 SD above the mean, scored -0.98, confidence 0.11). None (the default): clipped to the
+#: :data:`CLIP_QUANTILE` quantiles alone. Saturating did not help when cross-validated by head on
+#: the tuning population (``scripts/face_model_cv.py``; 1,260 faces, 630 turned away): faces refused
+#: 44 unsaturated, 60-70 saturated at q = 0.5-0.975 with 2 folds; 50 against 50-51 with 5 folds.
+MONOTONE_CUES = {"measure": -1, "prominence": 1, "ridge": 1, "ncc": 1, "relief": 1, "angle": -1}
+SATURATION_QUANTILE: float | None = None
 
 
 def _breadth(rows: list[dict[str, Any]]) -> list[float]:
     """The rows' breadth deviations (degrees; NaN, not judged, in rows of runs before the gate)."""
     return [float(r.get("breadth_deg", math.nan)) for r in rows]
+
+
+def saturation_bounds(
+    x: FloatArray, right: NDArray[np.bool_], lo: FloatArray, hi: FloatArray, q: float
+) -> tuple[FloatArray, FloatArray]:
+    """The clip bounds ``lo``, ``hi`` (per cue of ``x``, (n, len(CUES))) with each cue of
+    :data:`MONOTONE_CUES` saturated on its favourable side at the ``q`` quantile of the right
+    candidates' values (its 1 - ``q`` quantile for a cue favourable low), never beyond the bounds
+    given nor across the other one."""
+    if not 0.0 < q < 1.0:
+        raise ValueError(f"saturation quantile must lie in (0, 1), got {q}")
+    if not np.any(right):
+        raise ValueError("saturation needs right candidates")
+    lo, hi = lo.copy(), hi.copy()
+    for name, sign in MONOTONE_CUES.items():
+        k = CUES.index(name)
+        if sign > 0:
+            hi[k] = max(lo[k], min(hi[k], float(np.quantile(x[right, k], q))))
+        else:
+            lo[k] = min(hi[k], max(lo[k], float(np.quantile(x[right, k], 1.0 - q))))
+    return lo, hi
 
 
 def fit_face_model(
@@ -105,16 +136,24 @@ def fit_face_model(
     quadratic: bool = True,
     meta: dict[str, Any] | None = None,
     clip_quantile: float | None = CLIP_QUANTILE,
+    saturation_quantile: float | None = SATURATION_QUANTILE,
 ) -> FaceModel:
     """The face model from candidate rows (:func:`.trials.face_candidate_rows`): logistic on the
     standardised cues, clipped to their ``clip_quantile`` and 1 - ``clip_quantile`` quantiles
-    (None: not clipped), with ``quadratic`` also on their squares and pairwise products."""
+    (None: not clipped) and, with ``saturation_quantile``, the monotone cues saturated on their
+    favourable side (:func:`saturation_bounds`), with ``quadratic`` also on their squares and
+    pairwise products."""
     x = np.array([[r[c] for c in CUES] for r in rows], float)
-    lo = hi = None
-    if clip_quantile is not None:
-        lo, hi = np.quantile(x, clip_quantile, axis=0), np.quantile(x, 1.0 - clip_quantile, axis=0)
-        x = np.clip(x, lo, hi)
     y = np.array([1.0 if r["right"] else 0.0 for r in rows])
+    lo = hi = None
+    if clip_quantile is not None or saturation_quantile is not None:
+        if clip_quantile is not None:
+            lo, hi = np.quantile(x, clip_quantile, axis=0), np.quantile(x, 1.0 - clip_quantile, axis=0)
+        else:
+            lo, hi = np.full(x.shape[1], -np.inf), np.full(x.shape[1], np.inf)
+        if saturation_quantile is not None:
+            lo, hi = saturation_bounds(x, y > 0.5, lo, hi, saturation_quantile)
+        x = np.clip(x, lo, hi)
     mean, scale = x.mean(axis=0), x.std(axis=0)
     scale = np.where(scale > 1e-12, scale, 1.0)
     z = (x - mean) / scale
@@ -164,6 +203,7 @@ def fit_face_model(
         tuning_away_accepted=int(np.sum((conf[away_a] >= t) & ~by_angle[away_a])),
         l2=l2,
         clip_quantile=clip_quantile,
+        saturation_quantile=saturation_quantile,
     )
     return FaceModel(
         mean, scale, w, b, (float(pw[0]), float(pb)), float(t), info, quadratic, e_mean, e_scale, lo, hi
@@ -216,7 +256,12 @@ def decide_frames(model: FaceModel, rows: list[dict[str, Any]]) -> dict[str, int
 
 
 def cross_validate(
-    rows: list[dict[str, Any]], *, folds: int = 2, l2: float = FACE_L2, quadratic: bool = True
+    rows: list[dict[str, Any]],
+    *,
+    folds: int = 2,
+    l2: float = FACE_L2,
+    quadratic: bool = True,
+    saturation_quantile: float | None = SATURATION_QUANTILE,
 ) -> dict[str, int]:
     """Fit the model on the heads of all folds but one and decide the frames of the one left out
     (:func:`decide_frames`), for every fold; heads are dealt to folds in their sorted order
@@ -227,7 +272,12 @@ def cross_validate(
     total: dict[str, int] = {}
     for k in range(folds):
         test = {s for i, s in enumerate(subjects) if i % folds == k}
-        model = fit_face_model([r for r in rows if r["subject"] not in test], l2=l2, quadratic=quadratic)
+        model = fit_face_model(
+            [r for r in rows if r["subject"] not in test],
+            l2=l2,
+            quadratic=quadratic,
+            saturation_quantile=saturation_quantile,
+        )
         for key, v in decide_frames(model, [r for r in rows if r["subject"] in test]).items():
             total[key] = total.get(key, 0) + v
     return total

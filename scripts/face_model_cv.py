@@ -1,0 +1,71 @@
+"""The face model's variants cross-validated by head on one calibration run's candidates: the
+saturation of the monotone cues, the L2 penalty, linear against quadratic
+(docs/results/head-fit-population.md, "Tried: the monotone cues saturated").
+
+    knitcap study head-fit --calibrate --camera-spread --mannequins 60 --scans 10 --placements 6 \
+        --away 3 --workers 2 --out RUN
+    .venv/bin/python scripts/face_model_cv.py RUN/face-candidates.csv [--folds 2] \
+        [--saturation 0.5,0.75,0.9,0.975] [--l2 1,10]
+
+Each variant is fitted on the heads of all folds but one and decides the frames of the one left out
+(``calibrate.cross_validate``, heads dealt to folds in sorted order); printed per variant: faces
+(|yaw| <= 25 degrees) refused, faces given a wrong candidate, turned-away heads accepted, of how
+many, and the threshold of the variant fitted on every head. The first line is the installed
+settings (``calibrate.FACE_L2``, ``SATURATION_QUANTILE``, quadratic).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from face_model_holdout import _rows
+
+
+def _floats(text: str) -> list[float]:
+    return [float(v) for v in text.split(",") if v.strip()]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("candidates")
+    ap.add_argument("--folds", type=int, default=2)
+    ap.add_argument("--saturation", type=_floats, default=[0.5, 0.75, 0.9, 0.975])
+    ap.add_argument("--l2", type=_floats, default=[1.0, 10.0])
+    args = ap.parse_args()
+
+    from knitcap.studies.head_fit import calibrate
+
+    if args.folds < 2:
+        sys.exit(f"--folds must be at least 2, got {args.folds}")
+    if not all(0.0 < q < 1.0 for q in args.saturation) or not all(v > 0.0 for v in args.l2):
+        sys.exit("--saturation quantiles must lie in (0, 1) and --l2 penalties be positive")
+    if not Path(args.candidates).is_file():
+        sys.exit(f"{args.candidates}: no such file (the face-candidates.csv of a --calibrate run)")
+    try:
+        rows = _rows(args.candidates)
+    except (KeyError, ValueError) as exc:
+        sys.exit(f"{args.candidates}: not a face-candidates.csv ({exc})")
+    if len({r["subject"] for r in rows}) < args.folds:
+        sys.exit(f"{args.candidates}: fewer heads than --folds {args.folds}")
+    variants: list[tuple[str, dict[str, Any]]] = [("installed settings", {})]
+    variants += [(f"saturation {q:g}", {"saturation_quantile": q}) for q in args.saturation]
+    variants += [(f"l2 {v:g}", {"l2": v}) for v in args.l2]
+    variants += [("linear", {"quadratic": False})]
+    print(f"{args.candidates}: {len({r['subject'] for r in rows})} heads, {len(rows)} candidates")
+    for name, kw in variants:
+        cv = calibrate.cross_validate(rows, folds=args.folds, **kw)
+        model = calibrate.fit_face_model(rows, **kw)
+        print(
+            f"{name:>20}: faces refused {cv['faces_refused']}/{cv['faces']}, wrong {cv['faces_wrong']}, "
+            f"turned away accepted {cv['away_accepted']}/{cv['away']}; threshold {model.min_confidence:.3f}",
+            flush=True,
+        )
+
+
+if __name__ == "__main__":
+    main()
