@@ -660,3 +660,38 @@ def test_a_monotone_cue_saturates_on_its_favourable_side():
     assert m.meta["saturation_quantile"] == q
     with pytest.raises(ValueError, match="saturation quantile"):
         fit_face_model(rows, saturation_quantile=1.0)
+
+
+def test_a_seeded_cross_validation_deals_the_heads_of_a_seeded_permutation():
+    """``cross_validate(seed=s)`` is the sum, over folds, of a model fitted on the other folds'
+    heads deciding the fold's frames, the heads dealt in the order of
+    ``default_rng(s).permutation`` of their sorted names, recomputed here by hand; without a seed,
+    in their sorted order; another seed gives another split."""
+    from knitcap.studies.head_fit.calibrate import cross_validate, decide_frames, fit_face_model
+
+    rng = np.random.default_rng(3)
+    rows = []
+    for k in range(480):  # 60 heads, 2 frames of 4 candidates each; every fifth frame turned away
+        frame = k // 4
+        away = frame % 5 == 4
+        right = k % 4 == 0 and not away
+        cues = {c: float(rng.normal(0.6 if right else 0.0, 1.0)) for c in CUES}
+        rows.append({"subject": f"h{k // 8:02d}", "sensor": "kinect1", "placement": frame % 2, "away": away,
+                     "yaw_deg": 0.0, "right": right, "paper_ncc": 0.0, **cues})  # fmt: skip
+
+    def by_hand(order: list[str], folds: int) -> dict[str, int]:
+        total: dict[str, int] = {}
+        for f in range(folds):
+            test = set(order[f::folds])
+            model = fit_face_model([r for r in rows if r["subject"] not in test])
+            for key, v in decide_frames(model, [r for r in rows if r["subject"] in test]).items():
+                total[key] = total.get(key, 0) + v
+        return total
+
+    names = sorted({r["subject"] for r in rows})
+    assert cross_validate(rows, folds=3) == by_hand(names, 3)
+    assert cross_validate(rows, folds=3, seed=0) != cross_validate(rows, folds=3)  # the split matters here
+    for seed in (0, 5):
+        order = [names[i] for i in np.random.default_rng(seed).permutation(len(names))]
+        assert order != names
+        assert cross_validate(rows, folds=3, seed=seed) == by_hand(order, 3)

@@ -97,8 +97,9 @@ FACE_L2 = 3.0
 #: beyond them and had refused a face for the strength of its evidence (a nose ridge 3.0 SD and a
 #: relief 2.4 SD above the mean, scored -0.98, confidence 0.11). None (the default): clipped to the
 #: :data:`CLIP_QUANTILE` quantiles alone. Saturating did not help when cross-validated by head on
-#: the tuning population (``scripts/face_model_cv.py``; 1,260 faces, 630 turned away): faces refused
-#: 44 unsaturated, 60-70 saturated at q = 0.5-0.975 with 2 folds; 50 against 50-51 with 5 folds.
+#: the tuning population (``scripts/face_model_cv.py``; 1,260 faces, 630 turned away): on ten random
+#: 2-fold splits, 56.7 faces refused unsaturated, 55.2-55.5 saturated at q = 0.75-0.975, fewer on
+#: about as many splits as more.
 MONOTONE_CUES = {"measure": -1, "prominence": 1, "ridge": 1, "ncc": 1, "relief": 1, "angle": -1}
 SATURATION_QUANTILE: float | None = None
 
@@ -262,13 +263,18 @@ def cross_validate(
     l2: float = FACE_L2,
     quadratic: bool = True,
     saturation_quantile: float | None = SATURATION_QUANTILE,
+    seed: int | None = None,
 ) -> dict[str, int]:
     """Fit the model on the heads of all folds but one and decide the frames of the one left out
     (:func:`decide_frames`), for every fold; heads are dealt to folds in their sorted order
-    (head k to fold k mod ``folds``). Returns the summed counts."""
+    (head k to fold k mod ``folds``), or with ``seed`` in the order of
+    ``np.random.default_rng(seed).permutation`` of that sorted list (a repeatable random split).
+    Returns the summed counts."""
     subjects = sorted({r["subject"] for r in rows})
     if folds < 2 or len(subjects) < folds:
         raise ValueError(f"cross-validation needs at least {folds} heads and 2 folds")
+    if seed is not None:
+        subjects = [subjects[i] for i in np.random.default_rng(seed).permutation(len(subjects))]
     total: dict[str, int] = {}
     for k in range(folds):
         test = {s for i, s in enumerate(subjects) if i % folds == k}
