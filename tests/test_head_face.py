@@ -662,6 +662,21 @@ def test_a_monotone_cue_saturates_on_its_favourable_side():
         fit_face_model(rows, saturation_quantile=1.0)
 
 
+def _synthetic_candidates(seed: int, heads: int = 60) -> list[dict]:
+    """Candidate rows of ``heads`` heads, 2 frames of 4 candidates each, every fifth frame turned
+    away; the right candidate's cues drawn 0.6 SD higher than the others'."""
+    rng = np.random.default_rng(seed)
+    rows = []
+    for k in range(8 * heads):
+        frame = k // 4
+        away = frame % 5 == 4
+        right = k % 4 == 0 and not away
+        cues = {c: float(rng.normal(0.6 if right else 0.0, 1.0)) for c in CUES}
+        rows.append({"subject": f"h{k // 8:02d}", "sensor": "kinect1", "placement": frame % 2, "away": away,
+                     "yaw_deg": 0.0, "right": right, "paper_ncc": 0.0, **cues})  # fmt: skip
+    return rows
+
+
 def test_a_seeded_cross_validation_deals_the_heads_of_a_seeded_permutation():
     """``cross_validate(seed=s)`` is the sum, over folds, of a model fitted on the other folds'
     heads deciding the fold's frames, the heads dealt in the order of
@@ -669,15 +684,7 @@ def test_a_seeded_cross_validation_deals_the_heads_of_a_seeded_permutation():
     in their sorted order; another seed gives another split."""
     from knitcap.studies.head_fit.calibrate import cross_validate, decide_frames, fit_face_model
 
-    rng = np.random.default_rng(3)
-    rows = []
-    for k in range(480):  # 60 heads, 2 frames of 4 candidates each; every fifth frame turned away
-        frame = k // 4
-        away = frame % 5 == 4
-        right = k % 4 == 0 and not away
-        cues = {c: float(rng.normal(0.6 if right else 0.0, 1.0)) for c in CUES}
-        rows.append({"subject": f"h{k // 8:02d}", "sensor": "kinect1", "placement": frame % 2, "away": away,
-                     "yaw_deg": 0.0, "right": right, "paper_ncc": 0.0, **cues})  # fmt: skip
+    rows = _synthetic_candidates(3)
 
     def by_hand(order: list[str], folds: int) -> dict[str, int]:
         total: dict[str, int] = {}
@@ -695,3 +702,36 @@ def test_a_seeded_cross_validation_deals_the_heads_of_a_seeded_permutation():
         order = [names[i] for i in np.random.default_rng(seed).permutation(len(names))]
         assert order != names
         assert cross_validate(rows, folds=3, seed=seed) == by_hand(order, 3)
+
+
+def test_the_calibration_records_the_sorted_split_and_the_random_ones(tmp_path):
+    """``write_calibration`` stores in the model's meta the cross-validation by sorted name and, per
+    seed of CV_SPLIT_SEEDS, the seeded splits' counts (recomputed here with ``cross_validate``);
+    the model it writes is the one ``fit_face_model`` fits on all rows, its candidates are written
+    beside it, and without ``install`` the packaged model is left as it was."""
+    import json
+
+    from knitcap.head.face import MODEL_PATH, FaceModel
+    from knitcap.studies.head_fit.calibrate import cross_validate, fit_face_model
+    from knitcap.studies.head_fit.study import CV_SPLIT_SEEDS, write_calibration
+
+    rows = _synthetic_candidates(11, heads=30)
+    packaged = MODEL_PATH.read_bytes()
+    run_settings = {"population": "tuning", "seed": 0, "sensors": ["kinect1"]}
+    subjects = sorted({r["subject"] for r in rows})
+    result = {"rows": rows, "subjects": subjects, "command": "test", "wall_s": 1.0, "settings": run_settings}
+    path = write_calibration(result, tmp_path)
+    data = json.loads(path.read_text())
+    meta = data["meta"]
+    assert meta["cross_validated"] == {"folds": 2, "by": "head", **cross_validate(rows, folds=2)}
+    splits = meta["cross_validated_splits"]
+    assert splits["seeds"] == list(CV_SPLIT_SEEDS) and len(CV_SPLIT_SEEDS) >= 2
+    for i, seed in enumerate(CV_SPLIT_SEEDS):
+        want = cross_validate(rows, folds=2, seed=seed)
+        assert {key: splits[key][i] for key in want} == want
+    assert len(set(splits["faces_refused"]) | set(splits["faces_wrong"])) > 1  # the splits differ here
+    got, want = FaceModel.from_dict(data), fit_face_model(rows)
+    np.testing.assert_array_equal(got.weights, want.weights)
+    assert got.min_confidence == want.min_confidence
+    assert (tmp_path / "face-candidates.csv").read_text().startswith("subject,")
+    assert MODEL_PATH.read_bytes() == packaged

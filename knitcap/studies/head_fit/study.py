@@ -136,6 +136,11 @@ def run_population(
     }
 
 
+#: The seeds of the random head splits :func:`write_calibration` cross-validates the face model on
+#: (``calibrate.cross_validate(seed=)``), besides the split by sorted name.
+CV_SPLIT_SEEDS = tuple(range(5))
+
+
 def write_calibration(result: dict[str, Any], out: Path, install: bool = False) -> Path:
     """Fit the face model on calibration rows and write it (and, with ``install``, into the package)."""
     from knitcap.fileio import write_bytes_atomic, write_json_atomic
@@ -157,6 +162,18 @@ def write_calibration(result: dict[str, Any], out: Path, install: bool = False) 
         else None
     )
     meta["cross_validated"] = None if cv is None else {"folds": folds, "by": "head", **cv}
+    # The split by sorted name above is one of many, and the counts swing with the split (the
+    # threshold sits near the highest-scoring turned-away heads): on the tuning population it
+    # refused 44 faces where ten random splits refused 44-64, mean 56.7. So random splits are
+    # recorded as well, each key a list over CV_SPLIT_SEEDS.
+    if cv is not None:
+        splits = [cross_validate(result["rows"], folds=folds, seed=s) for s in CV_SPLIT_SEEDS]
+        meta["cross_validated_splits"] = {
+            "folds": folds,
+            "by": "head",
+            "seeds": list(CV_SPLIT_SEEDS),
+            **{key: [cv_s[key] for cv_s in splits] for key in cv},
+        }
     model = fit_face_model(result["rows"], meta=meta)
     path = out / "face_model.json"
     write_json_atomic(model.to_dict(), path)
