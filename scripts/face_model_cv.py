@@ -1,6 +1,7 @@
 """The face model's variants cross-validated by head on one calibration run's candidates: the
 saturation of the monotone cues, the L2 penalty, linear against quadratic
-(docs/results/head-fit-population.md, "Tried: the monotone cues saturated").
+(docs/results/head-fit-population.md, "Tried after 07a96c2 and not kept: the monotone cues
+saturated").
 
     knitcap study head-fit --calibrate --camera-spread --mannequins 60 --scans 10 --placements 6 \
         --away 3 --workers 2 --out RUN
@@ -42,8 +43,6 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=0, help="random head splits besides the sorted one")
     args = ap.parse_args()
 
-    from knitcap.studies.head_fit import calibrate
-
     if args.repeats < 0:
         sys.exit(f"--repeats must be 0 or more, got {args.repeats}")
     if args.folds < 2:
@@ -52,12 +51,31 @@ def main() -> None:
         sys.exit("--saturation quantiles must lie in (0, 1) and --l2 penalties be positive")
     if not Path(args.candidates).is_file():
         sys.exit(f"{args.candidates}: no such file (the face-candidates.csv of a --calibrate run)")
+
+    from knitcap.head.face import CUES
+
     try:
         rows = _rows(args.candidates)
-    except (KeyError, ValueError) as exc:
-        sys.exit(f"{args.candidates}: not a face-candidates.csv ({exc})")
+    except (KeyError, ValueError, TypeError) as exc:
+        sys.exit(f"{args.candidates}: not a face-candidates.csv ({type(exc).__name__}: {exc})")
+    except OSError as exc:
+        sys.exit(f"{args.candidates}: cannot be read ({exc.strerror or exc})")
+    need = ("subject", "sensor", "placement", "away", "right", "yaw_deg", "paper_ncc", *CUES)
+    missing = sorted({k for r in rows for k in need if k not in r})
+    if not rows or missing:
+        what = f"its columns lack {', '.join(missing)}" if missing else "it has no candidates"
+        sys.exit(f"{args.candidates}: not a face-candidates.csv ({what})")
     if len({r["subject"] for r in rows}) < args.folds:
         sys.exit(f"{args.candidates}: fewer heads than --folds {args.folds}")
+    try:
+        _report(args, rows)
+    except ValueError as exc:  # e.g. a fold with no right candidates to saturate on
+        sys.exit(f"{args.candidates}: {exc}")
+
+
+def _report(args: argparse.Namespace, rows: list[dict[str, Any]]) -> None:
+    from knitcap.studies.head_fit import calibrate
+
     variants: list[tuple[str, dict[str, Any]]] = [("installed settings", {})]
     variants += [(f"saturation {q:g}", {"saturation_quantile": q}) for q in args.saturation]
     variants += [(f"l2 {v:g}", {"l2": v}) for v in args.l2]

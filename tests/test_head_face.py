@@ -729,9 +729,98 @@ def test_the_calibration_records_the_sorted_split_and_the_random_ones(tmp_path):
     for i, seed in enumerate(CV_SPLIT_SEEDS):
         want = cross_validate(rows, folds=2, seed=seed)
         assert {key: splits[key][i] for key in want} == want
-    assert len(set(splits["faces_refused"]) | set(splits["faces_wrong"])) > 1  # the splits differ here
+    assert len(set(zip(splits["faces_refused"], splits["faces_wrong"], strict=True))) > 1  # they differ here
     got, want = FaceModel.from_dict(data), fit_face_model(rows)
     np.testing.assert_array_equal(got.weights, want.weights)
     assert got.min_confidence == want.min_confidence
     assert (tmp_path / "face-candidates.csv").read_text().startswith("subject,")
     assert MODEL_PATH.read_bytes() == packaged
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), q=st.floats(0.05, 0.95), width=st.floats(0.0, 3.0))
+def test_the_saturation_bounds_stay_within_the_given_ones_and_never_cross(seed, q, width):
+    """Each monotone cue's favourable bound is the right candidates' quantile (np.quantile, the q
+    one for a cue favourable high, 1 - q low) clamped into the given [lo, hi]; the other bound and
+    the other cues are the given ones; lo <= hi always; the inputs are not changed."""
+    from knitcap.studies.head_fit.calibrate import MONOTONE_CUES, saturation_bounds
+
+    rng = np.random.default_rng(seed)
+    x = rng.normal(size=(50, len(CUES)))
+    right = rng.random(50) < 0.3
+    right[0] = True
+    lo = rng.normal(size=len(CUES)) - width
+    hi = lo + rng.uniform(0.0, 2.0 * width, size=len(CUES))
+    lo0, hi0 = lo.copy(), hi.copy()
+    got_lo, got_hi = saturation_bounds(x, right, lo, hi, q)
+    np.testing.assert_array_equal(lo, lo0)
+    np.testing.assert_array_equal(hi, hi0)
+    assert np.all(got_lo <= got_hi) and np.all(got_lo >= lo) and np.all(got_hi <= hi)
+    for k, c in enumerate(CUES):
+        sign = MONOTONE_CUES.get(c, 0)
+        want_lo, want_hi = lo[k], hi[k]
+        if sign > 0:
+            want_hi = min(max(np.quantile(x[right, k], q), lo[k]), hi[k])
+        elif sign < 0:
+            want_lo = min(max(np.quantile(x[right, k], 1 - q), lo[k]), hi[k])
+        assert (got_lo[k], got_hi[k]) == pytest.approx((want_lo, want_hi), abs=1e-12), c
+
+
+def test_saturation_without_the_clip_leaves_the_other_bounds_at_the_data_range(tmp_path):
+    """With ``clip_quantile=None``, the bounds a saturation does not set are the data's minimum and
+    maximum: the model scores every candidate it was fitted on as it saw it, and it is finite, so
+    it is written as JSON and read back."""
+    import json
+
+    from knitcap.fileio import write_json_atomic
+    from knitcap.head.face import FaceModel
+    from knitcap.studies.head_fit.calibrate import MONOTONE_CUES, fit_face_model
+
+    rows = _synthetic_candidates(5, heads=20)
+    m = fit_face_model(rows, clip_quantile=None, saturation_quantile=0.8)
+    x = np.array([[r[c] for c in CUES] for r in rows])
+    for k, c in enumerate(CUES):
+        sign = MONOTONE_CUES.get(c, 0)
+        if sign <= 0:
+            assert m.clip_high[k] == x[:, k].max(), c
+        if sign >= 0:
+            assert m.clip_low[k] == x[:, k].min(), c
+    write_json_atomic(m.to_dict(), tmp_path / "m.json")
+    back = FaceModel.from_dict(json.loads((tmp_path / "m.json").read_text()))
+    np.testing.assert_array_equal(back.clip_low, m.clip_low)
+    np.testing.assert_allclose(back.logit(x), m.logit(x))
+
+
+@pytest.mark.parametrize(
+    "content, args, message",
+    [
+        ("subject,placement\nh00,0\n", [], "its columns lack"),
+        ("", [], "not a face-candidates.csv"),
+        ("subject,sensor,placement\nh00,kinect1\n", [], "not a face-candidates.csv"),
+        (None, ["--saturation", "0.5", "--l2", ""], "saturation needs right candidates"),
+        (None, ["--repeats", "-1"], "--repeats must be 0 or more"),
+        (None, ["--l2", "0"], "penalties be positive"),
+    ],
+)
+def test_the_variants_script_refuses_bad_input_with_one_line(tmp_path, content, args, message):
+    """``scripts/face_model_cv.py`` run as users run it, in a subprocess: bad files and arguments
+    end with one line naming the problem and a non-zero exit, never a traceback."""
+    import csv
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    path = tmp_path / "face-candidates.csv"
+    if content is None:  # a well-formed file with no right candidate at all
+        rows = [{**r, "right": False} for r in _synthetic_candidates(2, heads=4)]
+        with path.open("w", newline="") as fh:
+            w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+            w.writeheader()
+            w.writerows(rows)
+    else:
+        path.write_text(content)
+    script = Path(__file__).resolve().parents[1] / "scripts" / "face_model_cv.py"
+    proc = subprocess.run([sys.executable, str(script), str(path), *args], capture_output=True, text=True)
+    assert proc.returncode != 0
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0] and "Traceback" not in proc.stderr, proc.stderr

@@ -98,8 +98,8 @@ FACE_L2 = 3.0
 #: relief 2.4 SD above the mean, scored -0.98, confidence 0.11). None (the default): clipped to the
 #: :data:`CLIP_QUANTILE` quantiles alone. Saturating did not help when cross-validated by head on
 #: the tuning population (``scripts/face_model_cv.py``; 1,260 faces, 630 turned away): on ten random
-#: 2-fold splits, 56.7 faces refused unsaturated, 55.2-55.5 saturated at q = 0.75-0.975, fewer on
-#: about as many splits as more.
+#: 2-fold splits, 56.7 faces refused unsaturated, 55.5 and 55.2 saturated at q = 0.75 and 0.975
+#: (fewer on 5 and 6 splits, more on 4 and 2), within the splits' own range of 44-64.
 MONOTONE_CUES = {"measure": -1, "prominence": 1, "ridge": 1, "ncc": 1, "relief": 1, "angle": -1}
 SATURATION_QUANTILE: float | None = None
 
@@ -142,8 +142,9 @@ def fit_face_model(
     """The face model from candidate rows (:func:`.trials.face_candidate_rows`): logistic on the
     standardised cues, clipped to their ``clip_quantile`` and 1 - ``clip_quantile`` quantiles
     (None: not clipped) and, with ``saturation_quantile``, the monotone cues saturated on their
-    favourable side (:func:`saturation_bounds`), with ``quadratic`` also on their squares and
-    pairwise products."""
+    favourable side (:func:`saturation_bounds`; the bounds not saturated are then, without
+    ``clip_quantile``, the data's own range, so that the model stays finite and writable), with
+    ``quadratic`` also on their squares and pairwise products."""
     x = np.array([[r[c] for c in CUES] for r in rows], float)
     y = np.array([1.0 if r["right"] else 0.0 for r in rows])
     lo = hi = None
@@ -151,7 +152,7 @@ def fit_face_model(
         if clip_quantile is not None:
             lo, hi = np.quantile(x, clip_quantile, axis=0), np.quantile(x, 1.0 - clip_quantile, axis=0)
         else:
-            lo, hi = np.full(x.shape[1], -np.inf), np.full(x.shape[1], np.inf)
+            lo, hi = x.min(axis=0), x.max(axis=0)
         if saturation_quantile is not None:
             lo, hi = saturation_bounds(x, y > 0.5, lo, hi, saturation_quantile)
         x = np.clip(x, lo, hi)

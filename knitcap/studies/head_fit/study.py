@@ -166,6 +166,7 @@ def write_calibration(result: dict[str, Any], out: Path, install: bool = False) 
     # threshold sits near the highest-scoring turned-away heads): on the tuning population it
     # refused 44 faces where ten random splits refused 44-64, mean 56.7. So random splits are
     # recorded as well, each key a list over CV_SPLIT_SEEDS.
+    meta["cross_validated_splits"] = None
     if cv is not None:
         splits = [cross_validate(result["rows"], folds=folds, seed=s) for s in CV_SPLIT_SEEDS]
         meta["cross_validated_splits"] = {
