@@ -148,13 +148,12 @@ def fit_face_model(
     x = np.array([[r[c] for c in CUES] for r in rows], float)
     y = np.array([1.0 if r["right"] else 0.0 for r in rows])
     lo = hi = None
-    if clip_quantile is not None or saturation_quantile is not None:
-        if clip_quantile is not None:
-            lo, hi = np.quantile(x, clip_quantile, axis=0), np.quantile(x, 1.0 - clip_quantile, axis=0)
-        else:
-            lo, hi = x.min(axis=0), x.max(axis=0)
-        if saturation_quantile is not None:
-            lo, hi = saturation_bounds(x, y > 0.5, lo, hi, saturation_quantile)
+    if clip_quantile is not None:
+        lo, hi = np.quantile(x, clip_quantile, axis=0), np.quantile(x, 1.0 - clip_quantile, axis=0)
+    if saturation_quantile is not None:
+        base = (x.min(axis=0), x.max(axis=0)) if lo is None or hi is None else (lo, hi)
+        lo, hi = saturation_bounds(x, y > 0.5, *base, saturation_quantile)
+    if lo is not None and hi is not None:
         x = np.clip(x, lo, hi)
     mean, scale = x.mean(axis=0), x.std(axis=0)
     scale = np.where(scale > 1e-12, scale, 1.0)

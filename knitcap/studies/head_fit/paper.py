@@ -397,8 +397,11 @@ def run_head_fit_study(
     # a run that converged before the longest stopped there: its best so far is that of its last
     # generation from then on
     longest = max(len(t.history_mm) for t in all_trials)
-    padded = {id(t): t.history_mm + [t.history_mm[-1]] * (longest - len(t.history_mm)) for t in all_trials}
-    hist = np.array([[padded[id(t)] for t in all_trials if t.head == s.name] for s in subjects])
+
+    def padded(h: list[float]) -> list[float]:
+        return h + [h[-1]] * (longest - len(h))
+
+    hist = np.array([[padded(t.history_mm) for t in all_trials if t.head == s.name] for s in subjects])
     hist_path = out / "head-fit-rmsd-per-generation.csv"
     hb = io.StringIO()
     hw = csv.writer(hb)
