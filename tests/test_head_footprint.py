@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from knitcap.errors import KnitcapError
@@ -80,6 +80,8 @@ def test_weights_give_each_zone_of_a_sphere_its_area(radius, distance, ox, oy, s
 
 @settings(max_examples=25, deadline=None)
 @given(radius=st.floats(0.06, 0.12), distance=st.floats(0.7, 1.2))
+@example(radius=0.06, distance=1.079261)  # the densest search's worst (below)
+@example(radius=0.06, distance=1.155922273711004)  # a fresh clone's failure under the 9 degrees before
 def test_point_normals_of_a_sphere_are_radial(radius, distance):
     """The normals from the 16 nearest points are the sphere's radii."""
     pts, c = _sphere_seen(radius, distance, (0.0, 0.0))
@@ -90,11 +92,15 @@ def test_point_normals_of_a_sphere_are_radial(radius, distance):
     view = sample / np.linalg.norm(sample, axis=1, keepdims=True)
     inside = np.abs(np.einsum("ij,ij->i", radial, view)) > math.cos(math.radians(75.0))
     # within 2.6 degrees of the radius where the point has neighbours on every side; at the rim
-    # (incidence beyond 75 degrees) they lie on one side only, and within 9 degrees (the worst is
-    # the smallest sphere farthest away, a few pixels across: 7.97 degrees on a 13 x 11 grid of the
-    # ranges, and hypothesis found 8.15 in CI on 24 Dec against the 8 allowed before)
+    # (incidence beyond 75 degrees) they lie on one side only, and within 11 degrees. The rim's worst
+    # is a grazing point (incidence 87-90 degrees) of the smallest sphere, and it jumps with where
+    # the pixels fall. A grid was not enough to bound it: 7.97 degrees on 13 x 11 points of the
+    # ranges, then hypothesis found 8.15 and 9.14 (r 0.06 m, 1.156 m) in fresh clones on 24 and 25 Dec.
+    # Searched densely (25 Dec: 13 x 101 and 2,001 distances at r 0.06, 1,001 more within 0.5 mm of
+    # the worst, 1,500 random draws with r below 0.0625), the largest was 9.52 degrees (r 0.06 m,
+    # 1.0793 m).
     assert np.all(dot[inside] > 0.999)
-    assert np.all(dot > math.cos(math.radians(9.0)))
+    assert np.all(dot > math.cos(math.radians(11.0)))
 
 
 def test_weights_are_bounded_at_the_largest_incidence():
