@@ -806,9 +806,6 @@ def test_the_variants_script_refuses_bad_input_with_one_line(tmp_path, content, 
     """``scripts/face_model_cv.py`` run as users run it, in a subprocess: bad files and arguments
     end with one line naming the problem and a non-zero exit, never a traceback."""
     import csv
-    import subprocess
-    import sys
-    from pathlib import Path
 
     path = tmp_path / "face-candidates.csv"
     if content is None:  # a well-formed file with no right candidate at all
@@ -819,8 +816,60 @@ def test_the_variants_script_refuses_bad_input_with_one_line(tmp_path, content, 
             w.writerows(rows)
     else:
         path.write_text(content)
-    script = Path(__file__).resolve().parents[1] / "scripts" / "face_model_cv.py"
-    proc = subprocess.run([sys.executable, str(script), str(path), *args], capture_output=True, text=True)
+    proc = _run_script("face_model_cv.py", str(path), *args)
     assert proc.returncode != 0
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and message in lines[0] and "Traceback" not in proc.stderr, proc.stderr
+
+
+def _run_script(name: str, *args: str):
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "scripts" / name
+    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+    return subprocess.run([sys.executable, str(script), *args], capture_output=True, text=True, env=env)
+
+
+def test_the_frame_script_prints_the_candidates_find_face_decides_on():
+    """``scripts/face_candidates_of_frame.py`` on a procedural head of the report population: one
+    line per candidate of ``face_candidate_rows`` (recomputed here, with its label and its
+    confidence under the packaged model) and the frame's decision."""
+    from knitcap.head.face import default_face_model
+    from knitcap.studies.head_fit.population import placements
+    from knitcap.studies.head_fit.study import PopulationSettings, specs_of
+    from knitcap.studies.head_fit.subjects import build_subject
+    from knitcap.studies.head_fit.trials import face_candidate_rows
+
+    proc = _run_script("face_candidates_of_frame.py", "rm00", "kinect1", "0")
+    assert proc.returncode == 0, proc.stderr
+    s = PopulationSettings()
+    spec = specs_of(s)[0]
+    rows = face_candidate_rows(
+        build_subject(spec, None, seed=0), placements(0, 10, 2, 0, "report")[0], "kinect1"
+    )
+    m = default_face_model()
+    conf = m.confidence(m.logit(np.array([[r[c] for c in CUES] for r in rows], float)))
+    lines = [ln.split() for ln in proc.stdout.splitlines() if ln[:3].strip().isdigit()]
+    assert len(lines) == len(rows) > 0
+    for k, (ln, r) in enumerate(zip(lines, rows, strict=True)):
+        assert int(ln[0]) == k and ln[1] == ("yes" if r["right"] else "no")
+        assert float(ln[-1]) == pytest.approx(conf[k], abs=6e-4)
+    assert proc.stdout.splitlines()[-1].startswith("decided: {'faces_refused': ")
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["zz99", "d435", "4"], "no head 'zz99'"),
+        (["rm00", "d435", "99"], "placement must lie in"),
+        (["rm00", "foo", "4"], "sensor must be one of"),
+        (["rm00", "d435", "0", "--model", "/nonexistent/face_model.json"], "not a face model"),
+    ],
+)
+def test_the_frame_script_refuses_bad_input_with_one_line(args, message):
+    proc = _run_script("face_candidates_of_frame.py", *args)
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode != 0 and len(lines) == 1 and message in lines[0], proc.stderr
